@@ -98,7 +98,10 @@ def time_spin(formula: str, timeout_s: float) -> dict[str, object]:
     try:
         b = run_external("spin", formula, timeout_s=timeout_s, memory_mb=1024)
     except ExternalTranslatorError as exc:
-        return {"error": str(exc).split(": ", 1)[0] if "timed out" in str(exc) else str(exc)[:160], "ms": _ms(time.perf_counter() - t0)}
+        return {
+            "error": str(exc).split(": ", 1)[0] if "timed out" in str(exc) else str(exc)[:160],
+            "ms": _ms(time.perf_counter() - t0),
+        }
     return {"states": len(b.states), "edges": len(b.edges), "ms": _ms(time.perf_counter() - t0)}
 
 
@@ -140,7 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     time_ours_dfa("(true U end) && <>a", 2)
     rows = []
     for name, formula in FORMULAS:
-        row: dict[str, object] = {"name": name, "formula": formula, "ours": time_ours_buchi(formula, args.repeat)}
+        row: dict[str, object] = {
+            "name": name,
+            "formula": formula,
+            "ours": time_ours_buchi(formula, args.repeat),
+        }
         if use_spin:
             row["spin"] = time_spin(formula, args.spin_timeout)
         rows.append(row)
@@ -158,19 +165,45 @@ def main(argv: list[str] | None = None) -> int:
     if use_spin:
         summary["spin_completed"] = len(spin_rows)
         summary["spin_failed"] = [r["name"] for r in rows if "error" in r["spin"]]  # type: ignore[operator]
-        summary["spin_states_median_on_completed"] = statistics.median(r["spin"]["states"] for r in spin_rows) if spin_rows else None  # type: ignore[index]
-        summary["ours_states_median_on_completed"] = statistics.median(r["ours"]["states"] for r in spin_rows) if spin_rows else None  # type: ignore[index]
-        summary["ours_not_larger_than_spin"] = sum(r["ours"]["states"] <= r["spin"]["states"] for r in spin_rows)  # type: ignore[index]
-        summary["spin_ms_median_on_completed"] = statistics.median(r["spin"]["ms"] for r in spin_rows) if spin_rows else None  # type: ignore[index]
+        summary["spin_states_median_on_completed"] = (
+            statistics.median(r["spin"]["states"] for r in spin_rows) if spin_rows else None
+        )  # type: ignore[index]
+        summary["ours_states_median_on_completed"] = (
+            statistics.median(r["ours"]["states"] for r in spin_rows) if spin_rows else None
+        )  # type: ignore[index]
+        summary["ours_not_larger_than_spin"] = sum(
+            r["ours"]["states"] <= r["spin"]["states"] for r in spin_rows
+        )  # type: ignore[index]
+        summary["spin_ms_median_on_completed"] = (
+            statistics.median(r["spin"]["ms"] for r in spin_rows) if spin_rows else None
+        )  # type: ignore[index]
 
     gf10 = {"formula": GF10, "ours": time_ours_buchi(GF10, max(3, args.repeat // 2))}
     local = []
     for k in range(1, 7):
         formula = local_formula(k)
-        local.append({"requests": k, "kind": "half services (ordered), half avoid", "formula": formula, "dfa": time_ours_dfa(formula, args.repeat)})
-    for kind, n_service, ordered in (("6 services, distinct priorities", 6, True), ("6 services, equal priorities", 6, False), ("6 avoid", 0, True)):
+        local.append(
+            {
+                "requests": k,
+                "kind": "half services (ordered), half avoid",
+                "formula": formula,
+                "dfa": time_ours_dfa(formula, args.repeat),
+            }
+        )
+    for kind, n_service, ordered in (
+        ("6 services, distinct priorities", 6, True),
+        ("6 services, equal priorities", 6, False),
+        ("6 avoid", 0, True),
+    ):
         formula = local_formula(6, n_service, ordered)
-        local.append({"requests": 6, "kind": kind, "formula": formula, "dfa": time_ours_dfa(formula, args.repeat)})
+        local.append(
+            {
+                "requests": 6,
+                "kind": kind,
+                "formula": formula,
+                "dfa": time_ours_dfa(formula, args.repeat),
+            }
+        )
     doc = {
         "benchmark": "automata",
         "python": platform.python_version(),

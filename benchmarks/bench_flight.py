@@ -58,16 +58,29 @@ def main(argv: list[str]) -> int:
 
     mission = load_mission(args.mission)
     path = serpentine(mission.vehicle.start, mission.grid.size, args.cells)
-    out: dict[str, object] = {"bench": "flight", "speed": args.speed, "autopilot": args.autopilot, "cells": len(path)}
+    out: dict[str, object] = {
+        "bench": "flight",
+        "speed": args.speed,
+        "autopilot": args.autopilot,
+        "cells": len(path),
+    }
     wall0 = time.monotonic()
-    with start_sitl(args.mission, speed=args.speed, autopilot=args.autopilot, timeout_s=60, env={"RHTL_LOG": "INFO"}) as handle:
+    with start_sitl(
+        args.mission,
+        speed=args.speed,
+        autopilot=args.autopilot,
+        timeout_s=60,
+        env={"RHTL_LOG": "INFO"},
+    ) as handle:
         session = open_session(connect=[handle.zenoh_endpoint])
         try:
             clock, _clock_sub = follow_sim_clock(session, 30.0)
             poses = MocapSubscriber(session, clock)
             poses.wait_first(20.0)
             backend = MavlinkBackend(handle.mavlink_client_url, clock)
-            fi = FlightInterface(backend, mission.grid, mission.vehicle.altitude_m, clock, poses, session=session)
+            fi = FlightInterface(
+                backend, mission.grid, mission.vehicle.altitude_m, clock, poses, session=session
+            )
             times: list[float] = []
             try:
                 last = fi.take_off().t_s

@@ -32,7 +32,13 @@ PAPER = ROOT / "missions" / "paper.toml"
 STATIC_KINDS = ["photo", "upload", "charge", "survey"]
 SERVICE = {"assist": 0, "extinguish": 1, "repair": 2, "inspect": 3}
 AVOID = ["unsafe", "hazard"]
-COLORS = {"charge": "#ff8800", "survey": "#8800ff", "repair": "#884400", "inspect": "#ff00ff", "hazard": "#444444"}
+COLORS = {
+    "charge": "#ff8800",
+    "survey": "#8800ff",
+    "repair": "#884400",
+    "inspect": "#ff00ff",
+    "hazard": "#444444",
+}
 
 
 def clear_translator_caches() -> None:
@@ -64,21 +70,27 @@ def big_mission_text(size: int, window: int, seed: int = 1) -> str:
     lines = [
         f'name = "bench {size}x{size}, window {window}"',
         f"[grid]\nsize = [{size}, {size}]",
-        "[static]", *(f"{k} = {[list(c) for c in cs]}" for k, cs in static.items()),
+        "[static]",
+        *(f"{k} = {[list(c) for c in cs]}" for k, cs in static.items()),
         f"[vehicle]\nstart = {list(start)}\nsensing = [{window}, {window}]",
         "[spec]",
         'global = "' + " && ".join(f"[]<> {k}" for k in STATIC_KINDS) + '"',
         f"avoid = {json.dumps(AVOID)}",
         "service = { " + ", ".join(f"{k} = {v}" for k, v in SERVICE.items()) + " }",
-        "[colors]", *(f'{k} = "{v}"' for k, v in COLORS.items()),
+        "[colors]",
+        *(f'{k} = "{v}"' for k, v in COLORS.items()),
     ]
     for a in AVOID:
         if walls[a]:
-            lines.append(f'[[dynamic]]\nrequest = "{a}"\ncells = {[list(c) for c in sorted(walls[a])]}')
+            lines.append(
+                f'[[dynamic]]\nrequest = "{a}"\ncells = {[list(c) for c in sorted(walls[a])]}'
+            )
     for i in range(size * size // 40):
         req = list(SERVICE)[i % 4]
-        lines.append(f'[[dynamic]]\nrequest = "{req}"\ncells = [{list(free.pop())}]\n'
-                     f"appear = {{ at_step = {rng.randint(0, 300)} }}")
+        lines.append(
+            f'[[dynamic]]\nrequest = "{req}"\ncells = [{list(free.pop())}]\n'
+            f"appear = {{ at_step = {rng.randint(0, 300)} }}"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -90,8 +102,11 @@ def offline_ms(text: str, heuristic: str, repeats: int) -> dict:
         RecedingHorizonController(parse_mission(text, source="bench"), heuristic)
         times.append((time.perf_counter() - t0) * 1000)
         cpu.append((time.thread_time() - c0) * 1000)
-    return {"median": round(statistics.median(times), 3), "max": round(max(times), 3),
-            "cpu_median": round(statistics.median(cpu), 3)}
+    return {
+        "median": round(statistics.median(times), 3),
+        "max": round(max(times), 3),
+        "cpu_median": round(statistics.median(cpu), 3),
+    }
 
 
 def online(mission, heuristic: str, steps: int, clear: bool = True) -> dict:
@@ -118,7 +133,13 @@ def online(mission, heuristic: str, steps: int, clear: bool = True) -> dict:
             status = d.status
             break
         cell = d.next_cell
-    return {"steps": len(times), "status": status, "serviced": visits, **_pct(times), "cpu": _pct(cpu)}
+    return {
+        "steps": len(times),
+        "status": status,
+        "serviced": visits,
+        **_pct(times),
+        "cpu": _pct(cpu),
+    }
 
 
 def _pct(xs: list[float]) -> dict:
@@ -145,19 +166,28 @@ def main(argv: list[str]) -> int:
     }
     paper = load_mission(PAPER)
     out["paper"] = {
-        h: {"offline_ms": offline_ms(paper_text, h, 20), "online_cold": online(paper, h, steps),
-            "online_warm": online(paper, h, steps, clear=False)}
+        h: {
+            "offline_ms": offline_ms(paper_text, h, 20),
+            "online_cold": online(paper, h, steps),
+            "online_warm": online(paper, h, steps, clear=False),
+        }
         for h in ("adaptive", "manhattan")
     }
     out["grid64"] = {}
     for window, seed in ((11, 4), (21, 5)):  # seeds where the adaptive run lasts the whole horizon
         text = big_mission_text(64, window, seed=seed)
         m = parse_mission(text, source=f"bench64w{window}")
-        out["grid64"][f"window{window}"] = {"seed": seed, **{
-            h: {"offline_ms": offline_ms(text, h, 3), "online_cold": online(m, h, steps),
-                "online_warm": online(m, h, steps, clear=False)}
-            for h in ("adaptive", "manhattan")
-        }}
+        out["grid64"][f"window{window}"] = {
+            "seed": seed,
+            **{
+                h: {
+                    "offline_ms": offline_ms(text, h, 3),
+                    "online_cold": online(m, h, steps),
+                    "online_warm": online(m, h, steps, clear=False),
+                }
+                for h in ("adaptive", "manhattan")
+            },
+        }
     table = []
     for size in (16, 32, 64):
         for window in (5, 11, 21):
@@ -165,8 +195,17 @@ def main(argv: list[str]) -> int:
                 continue
             m = parse_mission(big_mission_text(size, window, seed=2), source="table")
             r = online(m, "adaptive", steps // 2, clear=False)
-            table.append({"grid": size, "window": window, "steps": r["steps"], "p50_ms": r["p50_ms"],
-                          "p99_ms": r["p99_ms"], "max_ms": r["max_ms"], "cpu_p99_ms": r["cpu"]["p99_ms"]})
+            table.append(
+                {
+                    "grid": size,
+                    "window": window,
+                    "steps": r["steps"],
+                    "p50_ms": r["p50_ms"],
+                    "p99_ms": r["p99_ms"],
+                    "max_ms": r["max_ms"],
+                    "cpu_p99_ms": r["cpu"]["p99_ms"],
+                }
+            )
     out["cost_table_adaptive"] = table
     json.dump(out, sys.stdout, indent=1)
     print()

@@ -40,13 +40,33 @@ def paper_trajectory_sim_s(summary: dict) -> float | None:
 def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dict:
     wall0 = time.monotonic()
     proc = subprocess.run(
-        [sys.executable, "-m", "rhtl.cli", "run", str(mission), "--speed", speed, "--duration-s", str(duration_s),
-         "--record", str(run_dir), "--quiet", "--seed", "1"],
-        capture_output=True, text=True, timeout=duration_s * 3 + 300,
+        [
+            sys.executable,
+            "-m",
+            "rhtl.cli",
+            "run",
+            str(mission),
+            "--speed",
+            speed,
+            "--duration-s",
+            str(duration_s),
+            "--record",
+            str(run_dir),
+            "--quiet",
+            "--seed",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=duration_s * 3 + 300,
     )
     wall = time.monotonic() - wall0
     if not (run_dir / "summary.json").is_file():
-        return {"speed": speed, "exit": proc.returncode, "error": proc.stderr.strip().splitlines()[-3:]}
+        return {
+            "speed": speed,
+            "exit": proc.returncode,
+            "error": proc.stderr.strip().splitlines()[-3:],
+        }
     summary = json.loads((run_dir / "summary.json").read_text())
     return {
         "speed": speed,
@@ -66,7 +86,9 @@ def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dic
         "min_distance_to_avoid_m": summary["min_distance_to_avoid_m"],
         "setpoint_hz": summary["setpoint_hz"],
         "failsafes": len(summary["failsafes"]),
-        "failsafe_kinds": sorted({f.get("kind", "?") for f in summary["failsafes"] if isinstance(f, dict)}),
+        "failsafe_kinds": sorted(
+            {f.get("kind", "?") for f in summary["failsafes"] if isinstance(f, dict)}
+        ),
         "_served": [(s["request"], tuple(s["cell"])) for s in summary["served"]],
     }
 
@@ -80,9 +102,16 @@ def main() -> int:
     runs = []
     with tempfile.TemporaryDirectory(prefix="bench_run_") as tmp:
         for speed in args.speeds.split(","):
-            runs.append(run_once(args.mission, speed.strip(), args.duration_s, Path(tmp) / f"speed_{speed}"))
-    out: dict = {"mission": str(args.mission.relative_to(REPO) if args.mission.is_relative_to(REPO) else args.mission),
-                 "duration_s": args.duration_s, "paper": {"trajectory_s": 90, "online_worst_ms": 180}}
+            runs.append(
+                run_once(args.mission, speed.strip(), args.duration_s, Path(tmp) / f"speed_{speed}")
+            )
+    out: dict = {
+        "mission": str(
+            args.mission.relative_to(REPO) if args.mission.is_relative_to(REPO) else args.mission
+        ),
+        "duration_s": args.duration_s,
+        "paper": {"trajectory_s": 90, "online_worst_ms": 180},
+    }
     served = [r.pop("_served", None) for r in runs]
     if len(runs) > 1 and all(served):
         n = min(len(s) for s in served) - 1  # the last request may fall either side of the end

@@ -58,10 +58,16 @@ def bench_rtf(camera: bool, sim_seconds: float) -> dict:
     def on_pose(_s):
         counts["poses"] += 1
 
-    subs = [sub.declare_subscriber(keys.camera_frame(), on_frame), sub.declare_subscriber(keys.mocap_pose(), on_pose)]
+    subs = [
+        sub.declare_subscriber(keys.camera_frame(), on_frame),
+        sub.declare_subscriber(keys.mocap_pose(), on_pose),
+    ]
     try:
         options = SitlOptions(
-            mavlink=UdpUrl("udpout", "127.0.0.1", sink.getsockname()[1]), gcs=None, speed=None, camera=camera
+            mavlink=UdpUrl("udpout", "127.0.0.1", sink.getsockname()[1]),
+            gcs=None,
+            speed=None,
+            camera=camera,
         )
         sim = Simulation(load_mission(MISSION), options, pub)
         sim.core.arm()
@@ -116,7 +122,9 @@ def bench_rtt(samples: int) -> dict:
         sync_ms: list[float] = []
         for i in range(samples):
             t0 = time.perf_counter()
-            conn.mav.command_long_send(1, 1, 512, 0, 9999, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE: UNSUPPORTED
+            conn.mav.command_long_send(
+                1, 1, 512, 0, 9999, 0, 0, 0, 0, 0, 0
+            )  # REQUEST_MESSAGE: UNSUPPORTED
             m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
             if m is not None:
                 cmd_ms.append(1e3 * (time.perf_counter() - t0))
@@ -158,7 +166,12 @@ def main(argv: list[str]) -> int:
         "render_ms_per_frame": cam.get("render_ms_per_frame"),
         "mavlink_rtt_ms": rtt,
         "details": {"no_camera": no_cam, "camera": cam},
-        "targets": {"rtf_max_no_camera": ">= 20", "rtf_max_camera": ">= 3", "render_ms_per_frame": "<= 3", "mavlink_rtt_p99_ms": "<= 2"},
+        "targets": {
+            "rtf_max_no_camera": ">= 20",
+            "rtf_max_camera": ">= 3",
+            "render_ms_per_frame": "<= 3",
+            "mavlink_rtt_p99_ms": "<= 2",
+        },
     }
     print(json.dumps(result))
     return 0

@@ -62,7 +62,9 @@ class Guard:
     @staticmethod
     def of(cubes: Iterable[Cube]) -> Guard:
         """A guard with implied cubes removed and a canonical order."""
-        uniq = sorted(set(cubes), key=lambda c: (len(c.pos) + len(c.neg), sorted(c.pos), sorted(c.neg)))
+        uniq = sorted(
+            set(cubes), key=lambda c: (len(c.pos) + len(c.neg), sorted(c.pos), sorted(c.neg))
+        )
         kept: list[Cube] = []
         for c in uniq:
             if not any(c.implies(k) for k in kept):
@@ -104,7 +106,9 @@ class Edge:
     dst: str
 
 
-def _edges_by_source(states: tuple[str, ...], edges: tuple[Edge, ...]) -> dict[str, tuple[Edge, ...]]:
+def _edges_by_source(
+    states: tuple[str, ...], edges: tuple[Edge, ...]
+) -> dict[str, tuple[Edge, ...]]:
     """Every state's out-edges, in the order of ``edges`` (an empty tuple for none)."""
     out: dict[str, list[Edge]] = {s: [] for s in states}
     for e in edges:
@@ -144,7 +148,9 @@ class Dfa:
     accepting: frozenset[str]
     edges: tuple[Edge, ...]
     _out: dict[str, tuple[Edge, ...]] = field(default_factory=dict, compare=False, repr=False)
-    _memo: dict[tuple[str, frozenset[str]], str] = field(default_factory=dict, compare=False, repr=False)
+    _memo: dict[tuple[str, frozenset[str]], str] = field(
+        default_factory=dict, compare=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         self._out.update(_edges_by_source(self.states, self.edges))

@@ -46,11 +46,35 @@ def _parser() -> argparse.ArgumentParser:
         prog="rhtl automaton",
         description="Translate an LTL formula to a Büchi automaton, or an scLTL formula to a DFA.",
     )
-    p.add_argument("formula", metavar="FORMULA", help="the formula in spin syntax, or - to read formulas from stdin, one a line")
-    p.add_argument("--cosafe", action="store_true", help="build the minimal DFA of an scLTL formula's good prefixes")
-    p.add_argument("--format", choices=("never", "hoa", "json"), default="never", help="output format (default: never)")
-    p.add_argument("--translator", choices=("builtin", "spin", "ltl2ba"), default="builtin", help="who translates (default: builtin)")
-    p.add_argument("--timeout", type=float, default=30.0, metavar="S", help="timeout for an external translator in seconds (default 30)")
+    p.add_argument(
+        "formula",
+        metavar="FORMULA",
+        help="the formula in spin syntax, or - to read formulas from stdin, one a line",
+    )
+    p.add_argument(
+        "--cosafe",
+        action="store_true",
+        help="build the minimal DFA of an scLTL formula's good prefixes",
+    )
+    p.add_argument(
+        "--format",
+        choices=("never", "hoa", "json"),
+        default="never",
+        help="output format (default: never)",
+    )
+    p.add_argument(
+        "--translator",
+        choices=("builtin", "spin", "ltl2ba"),
+        default="builtin",
+        help="who translates (default: builtin)",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="timeout for an external translator in seconds (default 30)",
+    )
     return p
 
 
@@ -77,7 +101,10 @@ def _formatter(args: argparse.Namespace) -> Callable[[Buchi | Dfa, str], str]:
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     if args.cosafe and args.translator != "builtin":
-        print(f"rhtl automaton: --cosafe builds a DFA, which {args.translator} cannot; use --translator builtin", file=sys.stderr)
+        print(
+            f"rhtl automaton: --cosafe builds a DFA, which {args.translator} cannot; use --translator builtin",
+            file=sys.stderr,
+        )
         return BAD_INPUT
     if args.timeout <= 0:
         print("rhtl automaton: --timeout must be positive", file=sys.stderr)

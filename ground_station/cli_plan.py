@@ -30,15 +30,31 @@ EXIT_OK, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_NO_PROGRESS = 0, 2, 3, 4
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="rhtl plan", description="Run the receding-horizon planner on the grid (no physics).")
+    p = argparse.ArgumentParser(
+        prog="rhtl plan", description="Run the receding-horizon planner on the grid (no physics)."
+    )
     p.add_argument("mission", help="mission TOML file")
-    p.add_argument("--steps", type=int, required=True, help="number of planner steps (step 0 is the start)")
-    p.add_argument("--heuristic", choices=HEURISTICS, default="adaptive",
-                   help="adaptive (default: known-map shortest paths) or manhattan (the paper)")
-    p.add_argument("--seed", type=int, default=0, help="world seed (the grid world is deterministic; echoed)")
-    p.add_argument("--step-s", type=float, default=None,
-                   help="nominal seconds per step, to map appear = { at_s = t } to a step")
-    p.add_argument("--plot", default=None, metavar="OUT.png", help="write the grid, requests and path")
+    p.add_argument(
+        "--steps", type=int, required=True, help="number of planner steps (step 0 is the start)"
+    )
+    p.add_argument(
+        "--heuristic",
+        choices=HEURISTICS,
+        default="adaptive",
+        help="adaptive (default: known-map shortest paths) or manhattan (the paper)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="world seed (the grid world is deterministic; echoed)"
+    )
+    p.add_argument(
+        "--step-s",
+        type=float,
+        default=None,
+        help="nominal seconds per step, to map appear = { at_s = t } to a step",
+    )
+    p.add_argument(
+        "--plot", default=None, metavar="OUT.png", help="write the grid, requests and path"
+    )
     return p
 
 
@@ -73,7 +89,11 @@ def main(argv: list[str]) -> int:
         return EXIT_BAD_INPUT
     except Unsatisfiable as exc:
         _err(str(exc))
-        print(json.dumps({"status": "unsatisfiable", "reason": str(exc), "steps": 0, "seed": args.seed}))
+        print(
+            json.dumps(
+                {"status": "unsatisfiable", "reason": str(exc), "steps": 0, "seed": args.seed}
+            )
+        )
         return EXIT_UNSAT
 
     out = sys.stdout
@@ -88,28 +108,40 @@ def main(argv: list[str]) -> int:
         d = ctl.decide(cell, sensed)
         plan_ms = (time.perf_counter() - t0) * 1000.0
         world.visit(k, cell)
-        out.write(json.dumps({
-            "step": k,
-            "cell": list(cell),
-            "serviced": list(d.serviced),
-            "target": list(d.target_cell),
-            "d_star": _finite(d.d_star),
-            "plan_ms": round(plan_ms, 3),
-        }) + "\n")
+        out.write(
+            json.dumps(
+                {
+                    "step": k,
+                    "cell": list(cell),
+                    "serviced": list(d.serviced),
+                    "target": list(d.target_cell),
+                    "d_star": _finite(d.d_star),
+                    "plan_ms": round(plan_ms, 3),
+                }
+            )
+            + "\n"
+        )
         steps = k + 1
         if d.status != "ok":
             status, reason = d.status, d.reason
             break
         cell = d.next_cell
         path.append(cell)
-    out.write(json.dumps({"status": status, "reason": reason, "steps": steps, "seed": args.seed}) + "\n")
+    out.write(
+        json.dumps({"status": status, "reason": reason, "steps": steps, "seed": args.seed}) + "\n"
+    )
     out.flush()
     if args.plot:
         from ground_station.plot import plot_trajectory
 
         try:
-            plot_trajectory(mission, args.plot, cells=path, sensed=seen_floor,
-                            title=f"{mission.name} ({args.heuristic}, {steps} steps, {status})")
+            plot_trajectory(
+                mission,
+                args.plot,
+                cells=path,
+                sensed=seen_floor,
+                title=f"{mission.name} ({args.heuristic}, {steps} steps, {status})",
+            )
         except OSError as exc:
             _err(f"--plot: cannot write {args.plot} ({exc})")
             return EXIT_BAD_INPUT

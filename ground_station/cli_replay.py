@@ -74,9 +74,7 @@ def _same(a: Any, b: Any) -> bool:
     return bool(a == b)
 
 
-def replay_decisions(
-    mission: Mission, rec: Recording, controller: Controller
-) -> ReplayReport:
+def replay_decisions(mission: Mission, rec: Recording, controller: Controller) -> ReplayReport:
     """Feed the recorded inputs of every decision to ``controller``, compare the outputs."""
     report = ReplayReport(decisions=len(rec.decisions))
     poses: dict[Any, MocapPose] = {p.t_s: p for p in rec.poses}
@@ -87,7 +85,12 @@ def replay_decisions(
         step = d.get("step")
 
         def differ(what: str, recorded: Any, replayed: Any, step: Any = step) -> ReplayReport:
-            report.first_difference = {"step": step, "field": what, "recorded": recorded, "replayed": replayed}
+            report.first_difference = {
+                "step": step,
+                "field": what,
+                "recorded": recorded,
+                "replayed": replayed,
+            }
             return report
 
         # the cell, from the recorded motion-capture pose
@@ -102,16 +105,29 @@ def replay_decisions(
         # the sensed window, from the recorded vision observation
         obs = observations.get((d.get("observation_seq"), d.get("observation_t_s")))
         if obs is None:
-            return differ("input observation", f"frame {d.get('observation_seq')}", "not in the recording")
+            return differ(
+                "input observation", f"frame {d.get('observation_seq')}", "not in the recording"
+            )
         if not observation_fits(obs, float(d["arrival_t_s"]), cell):
-            return differ("input observation", "sensed after arrival at the cell",
-                          f"exposed at {obs.t_s} (arrival {d['arrival_t_s']}, from {obs.vehicle_cell})")
+            return differ(
+                "input observation",
+                "sensed after arrival at the cell",
+                f"exposed at {obs.t_s} (arrival {d['arrival_t_s']}, from {obs.vehicle_cell})",
+            )
         sensed = latch_serviced(mission, cell, sensed_window(mission, cell, obs), previous)
         previous = sensed
         if sensed_to_json(sensed) != d["sensed"]:
             rec_map = {(x, y): lab for x, y, lab in d["sensed"]}
-            diffs = [[c[0], c[1], rec_map.get(c), lab] for c, lab in sorted(sensed.items()) if rec_map.get(c) != lab]
-            return differ("input sensed window", "as recorded", f"differs at [x, y, recorded, replayed] {diffs[:5]}")
+            diffs = [
+                [c[0], c[1], rec_map.get(c), lab]
+                for c, lab in sorted(sensed.items())
+                if rec_map.get(c) != lab
+            ]
+            return differ(
+                "input sensed window",
+                "as recorded",
+                f"differs at [x, y, recorded, replayed] {diffs[:5]}",
+            )
         # the decision
         replayed = decision_to_json(controller.decide(cell, sensed))
         for key in COMPARED_FIELDS:
@@ -125,8 +141,19 @@ def replay_decisions(
 
 # modules of `rhtl run` itself, which do not take decisions (mission_runner does: it builds
 # the sensed window, so it is part of the fingerprint)
-_RUN_MODULES = frozenset({"cli_run", "cli_replay", "processes", "recording", "run_summary", "sim_clock", "plot",
-                          "cli_plan", "cli_automaton"})
+_RUN_MODULES = frozenset(
+    {
+        "cli_run",
+        "cli_replay",
+        "processes",
+        "recording",
+        "run_summary",
+        "sim_clock",
+        "plot",
+        "cli_plan",
+        "cli_automaton",
+    }
+)
 
 
 def planner_fingerprint() -> str:
@@ -152,7 +179,9 @@ def mission_of(rec: Recording, override: Path | None) -> Mission:
         return load_mission(override)
     text = rec.mission_text
     if text is None:
-        raise MissionError(str(rec.path), "", "the recording carries no mission file; pass --mission")
+        raise MissionError(
+            str(rec.path), "", "the recording carries no mission file; pass --mission"
+        )
     return parse_mission(text, source=f"{rec.path}:mission.toml")
 
 
@@ -185,23 +214,42 @@ def sensed_requests(decisions: Sequence[Mapping[str, Any]]) -> dict[Cell, str]:
     return out
 
 
-def draw_trajectory(mission: Mission, visited: Sequence[Cell], track_enu: Sequence[tuple[float, float]],
-                    out: Path, title: str | None = None, sensed: Mapping[Cell, str] | None = None) -> Path:
+def draw_trajectory(
+    mission: Mission,
+    visited: Sequence[Cell],
+    track_enu: Sequence[tuple[float, float]],
+    out: Path,
+    title: str | None = None,
+    sensed: Mapping[Cell, str] | None = None,
+) -> Path:
     """Draw the paper's Fig. 3 for a run with the planner part's plotting function."""
     from ground_station.plot import plot_trajectory
 
-    plot_trajectory(mission, out, cells=list(visited), track_enu_m=list(track_enu), sensed=sensed, title=title)
+    plot_trajectory(
+        mission, out, cells=list(visited), track_enu_m=list(track_enu), sensed=sensed, title=title
+    )
     return out
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="rhtl replay", description="Re-run the planner on a recorded flight and check every decision.")
+    ap = argparse.ArgumentParser(
+        prog="rhtl replay",
+        description="Re-run the planner on a recorded flight and check every decision.",
+    )
     ap.add_argument("run_dir", type=Path, help="a run directory (with run.mcap) or an .mcap file")
-    ap.add_argument("--plot", action="store_true", help="redraw DIR/trajectory.png from the recording")
-    ap.add_argument("--mission", type=Path, help="use this mission file instead of the recorded one")
-    ap.add_argument("--heuristic", choices=("adaptive", "manhattan"), help="override the recorded heuristic")
+    ap.add_argument(
+        "--plot", action="store_true", help="redraw DIR/trajectory.png from the recording"
+    )
+    ap.add_argument(
+        "--mission", type=Path, help="use this mission file instead of the recorded one"
+    )
+    ap.add_argument(
+        "--heuristic", choices=("adaptive", "manhattan"), help="override the recorded heuristic"
+    )
     args = ap.parse_args(argv)
-    return run_replay(args.run_dir, plot=args.plot, mission_path=args.mission, heuristic=args.heuristic)
+    return run_replay(
+        args.run_dir, plot=args.plot, mission_path=args.mission, heuristic=args.heuristic
+    )
 
 
 def run_replay(
@@ -231,17 +279,27 @@ def run_replay(
     if recorded_fp and recorded_fp != planner_fingerprint():
         report.notes.append(
             f"the planner source changed since the recording (fingerprint {recorded_fp} then, "
-            f"{planner_fingerprint()} now): differences may come from the code, not the flight")
+            f"{planner_fingerprint()} now): differences may come from the code, not the flight"
+        )
     doc = report.to_json()
     doc["heuristic"] = h
     if plot:
         run_path = rec.path.parent
-        png = draw_trajectory(mission, visited_cells(rec.decisions), track_enu_m(rec), run_path / "trajectory.png",
-                              title=f"{mission.name} (replayed)", sensed=sensed_requests(rec.decisions))
+        png = draw_trajectory(
+            mission,
+            visited_cells(rec.decisions),
+            track_enu_m(rec),
+            run_path / "trajectory.png",
+            title=f"{mission.name} (replayed)",
+            sensed=sensed_requests(rec.decisions),
+        )
         doc["plot"] = str(png)
     print(json.dumps(doc), file=out)
     if report.first_difference is not None:
         fd = report.first_difference
-        print(f"rhtl replay: step {fd['step']}: {fd['field']} differs: recorded {fd['recorded']!r}, "
-              f"replayed {fd['replayed']!r}", file=sys.stderr)
+        print(
+            f"rhtl replay: step {fd['step']}: {fd['field']} differs: recorded {fd['recorded']!r}, "
+            f"replayed {fd['replayed']!r}",
+            file=sys.stderr,
+        )
     return 0 if report.ok else 1

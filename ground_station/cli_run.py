@@ -61,7 +61,14 @@ log = logging.getLogger(__name__)
 
 __all__ = ["UsageError", "fly", "main", "natnet_bridge_args", "parse_args"]
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_ABORTED, EXIT_INTERRUPTED = (
+    0,
+    1,
+    2,
+    3,
+    4,
+    130,
+)
 RUN_NICE = -5
 
 
@@ -84,7 +91,10 @@ def main(argv: list[str]) -> int:
 
         controller = RecedingHorizonController(mission, heuristic=args.heuristic)
     except Unsatisfiable as exc:
-        print(f"rhtl run: {mission.source}: the global mission is unsatisfiable: {exc}", file=sys.stderr)
+        print(
+            f"rhtl run: {mission.source}: the global mission is unsatisfiable: {exc}",
+            file=sys.stderr,
+        )
         return EXIT_UNSAT
     except (MissionError, ValueError) as exc:
         print(f"rhtl run: {mission.source}: {exc}", file=sys.stderr)
@@ -92,7 +102,10 @@ def main(argv: list[str]) -> int:
     try:
         args.record.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        print(f"rhtl run: --record {args.record}: cannot create the directory ({exc})", file=sys.stderr)
+        print(
+            f"rhtl run: --record {args.record}: cannot create the directory ({exc})",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
     return fly(args, mission, controller)
 
@@ -127,16 +140,27 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
                 recorder = RunRecorder(run_dir / RECORDING_NAME, stack.clock)
                 recorder.attach(MISSION_ATTACHMENT, args.mission_path.read_bytes())
-                recorder.add_metadata("run", {
-                    "heuristic": args.heuristic, "speed": args.speed, "duration_s": str(args.duration_s),
-                    "mode": "sitl" if args.sitl else "autopilot", "mission": mission.name,
-                    "planner_fingerprint": planner_fingerprint(),
-                })
+                recorder.add_metadata(
+                    "run",
+                    {
+                        "heuristic": args.heuristic,
+                        "speed": args.speed,
+                        "duration_s": str(args.duration_s),
+                        "mode": "sitl" if args.sitl else "autopilot",
+                        "mission": mission.name,
+                        "planner_fingerprint": planner_fingerprint(),
+                    },
+                )
                 # zenoh has downsampled the frames already; --frame-every 0: no frames at all
                 # on a real flight, record the observations as the runner re-stamped them, so a
                 # replay selects exactly the observations the flight did
-                recorder.subscribe(stack.session, mocap=False, observations=args.sitl, frame_every=1,
-                                   frames=args.frame_every > 0)
+                recorder.subscribe(
+                    stack.session,
+                    mocap=False,
+                    observations=args.sitl,
+                    frame_every=1,
+                    frames=args.frame_every > 0,
+                )
                 if not args.sitl:
                     observations.add_listener(recorder.write_observation)
                 subscribe_inputs(stack, poses, observations, floor)
@@ -145,17 +169,27 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 flight = make_flight(mission, stack, args, run_dir, poses)
                 recorder.write_json(RUN_TOPIC, {"event": "take_off", "t_s": stack.clock.now_s()})
                 runner = MissionRunner(
-                    mission, controller, flight, poses, observations, stack.clock, duration_s=args.duration_s,
-                    on_decision=_decision_sink(recorder, stack.session), progress=progress,
+                    mission,
+                    controller,
+                    flight,
+                    poses,
+                    observations,
+                    stack.clock,
+                    duration_s=args.duration_s,
+                    on_decision=_decision_sink(recorder, stack.session),
+                    progress=progress,
                 )
                 result = runner.result
                 runner.run()
                 exit_code = {"ok": EXIT_OK, "aborted": EXIT_ABORTED, "stuck": EXIT_ABORTED}.get(
-                    result.status, EXIT_FAILED)
+                    result.status, EXIT_FAILED
+                )
             except KeyboardInterrupt:
                 result.status, result.reason = "interrupted", "interrupted (Ctrl-C or SIGTERM)"
                 exit_code = EXIT_INTERRUPTED
-            except Exception as exc:  # any part failing: report it on one line, still write what we have
+            except (
+                Exception
+            ) as exc:  # any part failing: report it on one line, still write what we have
                 log.debug("run failed", exc_info=True)
                 result.status, result.reason = "failed", f"{type(exc).__name__}: {exc}"
                 exit_code = EXIT_FAILED
@@ -189,8 +223,10 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
         _plot(mission, result, poses, run_dir)
     print(json.dumps(summary))
     if progress is not None:
-        progress(f"rhtl run: {result.status}; {len(summary['served'])} requests served, "
-                 f"{len(summary['violations'])} violations; recorded to {run_dir}/")
+        progress(
+            f"rhtl run: {result.status}; {len(summary['served'])} requests served, "
+            f"{len(summary['violations'])} violations; recorded to {run_dir}/"
+        )
     return exit_code
 
 
@@ -236,22 +272,43 @@ def _flight_stats(flight: Any) -> tuple[float | None, list[Any]]:
     get = stats.get if isinstance(stats, dict) else lambda k, d=None: getattr(stats, k, d)
     hz = get("setpoint_hz", None)
     failsafes = get("failsafes", []) or []
-    return (None if hz is None else float(hz)), [f if isinstance(f, dict | str) else str(f) for f in failsafes]
+    return (None if hz is None else float(hz)), [
+        f if isinstance(f, dict | str) else str(f) for f in failsafes
+    ]
 
 
-def _summarise(args: RunArgs, mission: Mission, result: RunResult, poses: PoseTracker, floor: list[Any],
-               flight: Any, wall0: float, sim_s: float) -> dict[str, Any]:
+def _summarise(
+    args: RunArgs,
+    mission: Mission,
+    result: RunResult,
+    poses: PoseTracker,
+    floor: list[Any],
+    flight: Any,
+    wall0: float,
+    sim_s: float,
+) -> dict[str, Any]:
     track = list(poses.track)
     if floor:
         timeline = avoid_timeline_from_floor(floor, mission.spec.avoid)
     else:
-        timeline = avoid_timeline_from_mission(mission, result.visited, t0_s=result.t_takeoff_s or 0.0)
+        timeline = avoid_timeline_from_mission(
+            mission, result.visited, t0_s=result.t_takeoff_s or 0.0
+        )
     hz, failsafes = _flight_stats(flight)
     t0 = result.t_takeoff_s or 0.0
     return build_summary(
-        mission=mission, served=result.served, visited=result.visited, track=track, timeline=timeline,
-        planner_ms=result.planner_ms, setpoint_hz=hz, failsafes=failsafes, wall_s=time.monotonic() - wall0,
-        sim_s=sim_s, status=result.status, reason=result.reason,
+        mission=mission,
+        served=result.served,
+        visited=result.visited,
+        track=track,
+        timeline=timeline,
+        planner_ms=result.planner_ms,
+        setpoint_hz=hz,
+        failsafes=failsafes,
+        wall_s=time.monotonic() - wall0,
+        sim_s=sim_s,
+        status=result.status,
+        reason=result.reason,
         extra={
             "heuristic": args.heuristic,
             "speed": args.speed,
@@ -267,9 +324,14 @@ def _plot(mission: Mission, result: RunResult, poses: PoseTracker, run_dir: Path
     from ground_station.cli_replay import draw_trajectory, sensed_requests
 
     try:
-        draw_trajectory(mission, [v.cell for v in result.visited],
-                        [(p.pos_enu_m[0], p.pos_enu_m[1]) for p in poses.track], run_dir / "trajectory.png",
-                        title=mission.name, sensed=sensed_requests(result.decisions))
+        draw_trajectory(
+            mission,
+            [v.cell for v in result.visited],
+            [(p.pos_enu_m[0], p.pos_enu_m[1]) for p in poses.track],
+            run_dir / "trajectory.png",
+            title=mission.name,
+            sensed=sensed_requests(result.decisions),
+        )
     except Exception as exc:  # the figure is a convenience; never lose the summary for it
         log.warning("could not draw the trajectory: %s", exc)
         print(f"rhtl run: could not draw {run_dir / 'trajectory.png'}: {exc}", file=sys.stderr)

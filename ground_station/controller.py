@@ -130,7 +130,9 @@ class RecedingHorizonController:
         self._qt = transition_system_states(mission)
         self._qt_set = frozenset(self._qt)
         self.metric: KnownMap | ManhattanDistance = (
-            KnownMap(mission.grid.size, self._qt) if heuristic == "adaptive" else ManhattanDistance()
+            KnownMap(mission.grid.size, self._qt)
+            if heuristic == "adaptive"
+            else ManhattanDistance()
         )
         # Alg. 3 lines 1-6
         self.buchi = to_buchi(mission.spec.global_formula)
@@ -141,7 +143,9 @@ class RecedingHorizonController:
             raise Unsatisfiable(self._unsat_reason("no accepting state of G = T⊗B lies on a cycle"))
         init = min(self.g.initial, key=lambda q: self.pot.fd[q])
         if self.pot.fd[init] == INF:
-            raise Unsatisfiable(self._unsat_reason("no initial state of G can reach an accepting cycle"))
+            raise Unsatisfiable(
+                self._unsat_reason("no initial state of G can reach an accepting cycle")
+            )
         self.g_cur: GState = init
         self._formulas = LocalFormulaCache(mission.spec.priority, mission.spec.avoid, to_dfa)
         self._tables: dict[int, DfaTables] = {}
@@ -168,7 +172,9 @@ class RecedingHorizonController:
         best = self._follow_commitment(cell, window, dynamic_labels, unknown)
         if best is None:
             best = self._best_plan(window)
-            self._commit = self._commitment_for(best, dynamic_labels) if self._count_local_length else None
+            self._commit = (
+                self._commitment_for(best, dynamic_labels) if self._count_local_length else None
+            )
         if best is None:
             return Decision(
                 cell=cell,
@@ -264,7 +270,11 @@ class RecedingHorizonController:
                         if d != INF
                     ]
                 else:
-                    cands = [(d, d, p.length, p.end_cell, p) for d, p in zip(dists, plans, strict=True) if d != INF]
+                    cands = [
+                        (d, d, p.length, p.end_cell, p)
+                        for d, p in zip(dists, plans, strict=True)
+                        if d != INF
+                    ]
                 best_for_cell[c_next] = min(cands, key=lambda t: t[:4]) if cands else None
             cand = best_for_cell[c_next]
             if cand is None:

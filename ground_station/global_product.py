@@ -64,7 +64,10 @@ def build_global_product(ts: TransitionSystem, buchi: Buchi) -> GlobalProduct:
     successors = explore(initial, step)
     accepting = frozenset(g for g in successors if g[1] in buchi.accepting)
     return GlobalProduct(
-        states=tuple(sorted(successors)), initial=tuple(initial), accepting=accepting, successors=successors
+        states=tuple(sorted(successors)),
+        initial=tuple(initial),
+        accepting=accepting,
+        successors=successors,
     )
 
 
@@ -94,4 +97,3 @@ def potential(g: GlobalProduct, ts: TransitionSystem) -> Potential:
                 fd[p] = nd
                 heapq.heappush(heap, (nd, p))
     return Potential(fd=fd, accepting=accepting)
-

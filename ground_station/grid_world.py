@@ -84,7 +84,8 @@ class GridWorld:
         """A hashable summary of the world at ``step``: the floor, and the entries that
         have not appeared yet (the world can only change through those)."""
         pending = frozenset(
-            i for i in range(len(self.mission.dynamic))
+            i
+            for i in range(len(self.mission.dynamic))
             if (k := self._active_step(i)) is None or step < k
         )
         return frozenset(self.floor(step).items()), pending

@@ -199,7 +199,10 @@ class KnownMap:
                     if v in affected or blk[v]:
                         continue
                     dv = field[v]
-                    if any(field[u] == dv - 1 and u not in affected and self._expandable(u, t) for u in nbrs[v]):
+                    if any(
+                        field[u] == dv - 1 and u not in affected and self._expandable(u, t)
+                        for u in nbrs[v]
+                    ):
                         continue
                     affected.add(v)
                     if v != t and stop[v]:

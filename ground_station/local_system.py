@@ -101,7 +101,9 @@ def build_window(
     unknown_cells: frozenset[Cell],
 ) -> Window:
     """The per-step part of Alg. 1 (lines 1-3, 7 and the ring of line 11)."""
-    half, all_cells, order, index, nbrs, ring_all = _geometry(center, tuple(sensing), tuple(grid_size))
+    half, all_cells, order, index, nbrs, ring_all = _geometry(
+        center, tuple(sensing), tuple(grid_size)
+    )
     removed = (static_cells | unknown_cells) & all_cells
     free = all_cells - removed
     if center not in static_cells:
@@ -130,5 +132,9 @@ def build_local_system(window: Window, c_cur: Cell, c_next: Cell) -> LocalSystem
         cells.add(c_cur)  # line 4: the vehicle has not left c_cur yet
     end_cells = (c_next,) if c_next in cells else window.ring
     return LocalSystem(
-        init=window.center, cells=frozenset(cells), labels=window.labels, end_cells=end_cells, window=window
+        init=window.center,
+        cells=frozenset(cells),
+        labels=window.labels,
+        end_cells=end_cells,
+        window=window,
     )

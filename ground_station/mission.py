@@ -25,7 +25,9 @@ Cell = tuple[int, int]
 RGB = tuple[int, int, int]
 
 PROPOSITION_RE = re.compile(r"^[a-z][a-z0-9_]*$")
-RESERVED_NAMES = frozenset({"end", "true", "false", "free", "unknown", "U", "V", "R", "X", "G", "F"})
+RESERVED_NAMES = frozenset(
+    {"end", "true", "false", "free", "unknown", "U", "V", "R", "X", "G", "F"}
+)
 
 # The paper's projector colours (Sec. V-A), as RGB 0..255.
 DEFAULT_COLORS_RGB: Mapping[str, RGB] = {
@@ -37,7 +39,13 @@ DEFAULT_COLORS_RGB: Mapping[str, RGB] = {
 }
 FREE_COLOR_RGB: RGB = (235, 235, 235)
 # Spare, well separated projector colours for requests the paper has no colour for.
-EXTRA_COLORS_RGB: tuple[RGB, ...] = ((230, 0, 230), (255, 128, 0), (120, 0, 255), (0, 140, 70), (140, 70, 0))
+EXTRA_COLORS_RGB: tuple[RGB, ...] = (
+    (230, 0, 230),
+    (255, 128, 0),
+    (120, 0, 255),
+    (0, 140, 70),
+    (140, 70, 0),
+)
 
 
 class MissionError(ValueError):
@@ -236,7 +244,9 @@ class _Parser:
         for key in doc:
             if key not in allowed:
                 where = f"{path}.{key}" if path else key
-                raise self.fail(where, f"unknown key (expected one of: {', '.join(sorted(allowed))})")
+                raise self.fail(
+                    where, f"unknown key (expected one of: {', '.join(sorted(allowed))})"
+                )
 
     def integer(self, value: Any, path: str, minimum: int | None = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -273,7 +283,9 @@ class _Parser:
 
     def cells(self, value: Any, path: str, grid: Grid) -> tuple[Cell, ...]:
         if not isinstance(value, list) or not value:
-            raise self.fail(path, f"expected a non-empty list of cells [[x, y], ...], got {_short(value)}")
+            raise self.fail(
+                path, f"expected a non-empty list of cells [[x, y], ...], got {_short(value)}"
+            )
         out = tuple(self.cell(v, f"{path}[{i}]", grid) for i, v in enumerate(value))
         if len(set(out)) != len(out):
             raise self.fail(path, "a cell is listed twice")
@@ -289,7 +301,9 @@ class _Parser:
 
     # -- sections
     def mission(self, doc: Mapping[str, Any], default_name: str) -> Mission:
-        self.unknown_keys(doc, {"name", "grid", "static", "vehicle", "spec", "dynamic", "colors"}, "")
+        self.unknown_keys(
+            doc, {"name", "grid", "static", "vehicle", "spec", "dynamic", "colors"}, ""
+        )
         name = doc.get("name", default_name)
         if not isinstance(name, str) or not name.strip():
             raise self.fail("name", f"expected a non-empty string, got {_short(name)}")
@@ -337,7 +351,8 @@ class _Parser:
             for c in cells:
                 if c in owner:
                     raise self.fail(
-                        path, f"cell {list(c)} already holds static request '{owner[c]}' (one request per cell)"
+                        path,
+                        f"cell {list(c)} already holds static request '{owner[c]}' (one request per cell)",
                     )
                 owner[c] = name
             out.append((name, cells))
@@ -361,13 +376,19 @@ class _Parser:
     def spec(self, t: dict, static_names: set[str]) -> Spec:
         self.unknown_keys(t, {"global", "avoid", "service"}, "[spec]")
         if "global" not in t:
-            raise self.fail("[spec].global", "missing key (expected an LTL formula over the static requests)")
+            raise self.fail(
+                "[spec].global", "missing key (expected an LTL formula over the static requests)"
+            )
         formula = t["global"]
         if not isinstance(formula, str) or not formula.strip():
-            raise self.fail("[spec].global", f"expected an LTL formula as a string, got {_short(formula)}")
+            raise self.fail(
+                "[spec].global", f"expected an LTL formula as a string, got {_short(formula)}"
+            )
         avoid_raw = t.get("avoid", [])
         if not isinstance(avoid_raw, list):
-            raise self.fail("[spec].avoid", f"expected a list of request names, got {_kind(avoid_raw)}")
+            raise self.fail(
+                "[spec].avoid", f"expected a list of request names, got {_kind(avoid_raw)}"
+            )
         avoid = tuple(self.name(v, f"[spec].avoid[{i}]") for i, v in enumerate(avoid_raw))
         if len(set(avoid)) != len(avoid):
             raise self.fail("[spec].avoid", "a request is listed twice")
@@ -381,7 +402,10 @@ class _Parser:
             path = f"[spec].service.{key}"
             name = self.name(key, path)
             if isinstance(value, bool) or not isinstance(value, int):
-                raise self.fail(path, f"expected an integer priority (lower is served first), got {_short(value)}")
+                raise self.fail(
+                    path,
+                    f"expected an integer priority (lower is served first), got {_short(value)}",
+                )
             if value < 0:
                 raise self.fail(path, f"expected a non-negative priority, got {value}")
             if name in avoid:
@@ -390,7 +414,8 @@ class _Parser:
         for name in (*avoid, *(n for n, _ in service)):
             if name in static_names:
                 raise self.fail(
-                    "[spec]", f"request '{name}' is static (in [static]) and dynamic (in [spec]) at once"
+                    "[spec]",
+                    f"request '{name}' is static (in [static]) and dynamic (in [spec]) at once",
                 )
         return Spec(global_formula=formula, avoid=avoid, service=tuple(service))
 
@@ -398,7 +423,9 @@ class _Parser:
         self, value: Any, grid: Grid, spec: Spec, static: tuple[tuple[str, tuple[Cell, ...]], ...]
     ) -> tuple[DynamicRequest, ...]:
         if not isinstance(value, list):
-            raise self.fail("[[dynamic]]", f"expected an array of tables [[dynamic]], got {_kind(value)}")
+            raise self.fail(
+                "[[dynamic]]", f"expected an array of tables [[dynamic]], got {_kind(value)}"
+            )
         known = set(spec.avoid) | {n for n, _ in spec.service}
         static_cells = {c: n for n, cells in static for c in cells}
         out: list[DynamicRequest] = []
@@ -455,7 +482,10 @@ class _Parser:
             path = f"[colors].{key}"
             name = key if key == "free" else self.name(key, path)
             if name != "free" and name not in requests:
-                raise self.fail(path, f"'{name}' is not a request of this mission (expected one of: {', '.join(requests)}, free)")
+                raise self.fail(
+                    path,
+                    f"'{name}' is not a request of this mission (expected one of: {', '.join(requests)}, free)",
+                )
             table[name] = self.rgb(value, path)
         # requests without a colour take the paper's, then spare projector colours in order
         spare = [c for c in EXTRA_COLORS_RGB if c not in table.values()]
@@ -465,7 +495,8 @@ class _Parser:
                 if default is None or default in table.values():
                     if not spare:
                         raise self.fail(
-                            "[colors]", f"request '{name}' has no colour (add {name} = \"#rrggbb\" to [colors])"
+                            "[colors]",
+                            f"request '{name}' has no colour (add {name} = \"#rrggbb\" to [colors])",
                         )
                     default = spare.pop(0)
                 table[name] = default

@@ -106,7 +106,9 @@ def observation_fits(obs: Observation, after_t_s: float, cell: Cell) -> bool:
     return obs.t_s >= after_t_s and obs.vehicle_cell == cell and bool(obs.cells)
 
 
-def select_observation(observations: Iterable[Observation], after_t_s: float, cell: Cell) -> Observation | None:
+def select_observation(
+    observations: Iterable[Observation], after_t_s: float, cell: Cell
+) -> Observation | None:
     """The latest fitting observation (see :func:`observation_fits`)."""
     best: Observation | None = None
     for o in observations:
@@ -174,7 +176,9 @@ class PoseTracker:
 
     def on_pose(self, pose: MocapPose) -> None:
         if self.restamp_clock is not None:
-            pose = MocapPose(self.restamp_clock.now_s(), pose.pos_enu_m, pose.quat_enu_flu_wxyz, pose.seq)
+            pose = MocapPose(
+                self.restamp_clock.now_s(), pose.pos_enu_m, pose.quat_enu_flu_wxyz, pose.seq
+            )
         with self._cond:
             self.track.append(pose)
             self._wall_s = time.monotonic()
@@ -243,8 +247,14 @@ class ObservationBuffer:
         except MessageError as exc:
             log.debug("bad observation: %s", exc)
 
-    def wait_fitting(self, after_t_s: float, cell: Cell, clock: Clock, timeout_s: float,
-                     stall_wall_s: float = 10.0) -> Observation | None:
+    def wait_fitting(
+        self,
+        after_t_s: float,
+        cell: Cell,
+        clock: Clock,
+        timeout_s: float,
+        stall_wall_s: float = 10.0,
+    ) -> Observation | None:
         """The latest observation fitting ``(after_t_s, cell)``, waiting up to ``timeout_s`` of
         mission time (and never more than ``stall_wall_s`` of wall time) for one."""
         deadline = clock.now_s() + timeout_s
@@ -361,14 +371,18 @@ class MissionRunner:
         step = 0
         while self.clock.now_s() < t_end:
             after = max(arrival_t, used_obs_t + 1e-9)
-            obs = self.observations.wait_fitting(after, cell, self.clock, self.observation_timeout_s)
+            obs = self.observations.wait_fitting(
+                after, cell, self.clock, self.observation_timeout_s
+            )
             if obs is None:
                 res.status = "aborted"
                 res.reason = f"no vision observation at cell {list(cell)} within {self.observation_timeout_s} s"
                 log.error(res.reason)
                 return
             used_obs_t = obs.t_s
-            sensed = latch_serviced(self.mission, cell, sensed_window(self.mission, cell, obs), previous)
+            sensed = latch_serviced(
+                self.mission, cell, sensed_window(self.mission, cell, obs), previous
+            )
             previous = sensed
             t0 = time.perf_counter()
             decision = self.controller.decide(cell, sensed)
@@ -399,7 +413,9 @@ class MissionRunner:
                 if retry_until is None:
                     retry_until = now + self.retry_unknown_s
                 if now < retry_until:
-                    log.info("no feasible plan at %s with unknown cells in view; sensing again", cell)
+                    log.info(
+                        "no feasible plan at %s with unknown cells in view; sensing again", cell
+                    )
                     hold = getattr(self.flight, "hold", None)
                     if hold is not None:
                         hold(self.hover_s)
@@ -426,8 +442,11 @@ class MissionRunner:
             commanded = (nxt[0], nxt[1])
             cell, pose = self._mocap_cell(commanded)
             if cell != commanded:
-                log.warning("flight reported %s reached but motion capture puts the vehicle in %s",
-                            commanded, cell)
+                log.warning(
+                    "flight reported %s reached but motion capture puts the vehicle in %s",
+                    commanded,
+                    cell,
+                )
             res.visited.append(Visit(cell, arrival_t))
 
     def _report(self, step: int, doc: dict[str, Any], t_rel_s: float) -> None:

@@ -53,7 +53,9 @@ def plot_trajectory(
     ax = fig.add_subplot(1, 1, 1)
     for cell in grid.cells():
         x0, y0, x1, y1 = grid.bounds_enu_m(cell)
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=free_rgb, edgecolor="0.6", lw=0.4))
+        ax.add_patch(
+            Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=free_rgb, edgecolor="0.6", lw=0.4)
+        )
     used: dict[str, str] = {}
     for name, cs in mission.static:
         for cell in cs:
@@ -72,18 +74,39 @@ def plot_trajectory(
         for c, r in scheduled.items():
             x0, y0, x1, y1 = grid.bounds_enu_m(c)
             ax.add_patch(
-                Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=(*_rgb01(colors[r]), 0.55),
-                          edgecolor=_rgb01(colors[r]), lw=1.5)
+                Rectangle(
+                    (x0, y0),
+                    x1 - x0,
+                    y1 - y0,
+                    facecolor=(*_rgb01(colors[r]), 0.55),
+                    edgecolor=_rgb01(colors[r]),
+                    lw=1.5,
+                )
             )
             used.setdefault(r, "dynamic")
     if cells:
         pts = [grid.center_enu_m(c) for c in cells]
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], ls="--", color="0.15", lw=1.2, alpha=0.8,
-                label="cell path")
+        ax.plot(
+            [p[0] for p in pts],
+            [p[1] for p in pts],
+            ls="--",
+            color="0.15",
+            lw=1.2,
+            alpha=0.8,
+            label="cell path",
+        )
         ax.plot([pts[0][0]], [pts[0][1]], marker="o", color="black", ms=7, label="start")
-        ax.plot([pts[-1][0]], [pts[-1][1]], marker="s", color="black", ms=6, mfc="none", label="end")
+        ax.plot(
+            [pts[-1][0]], [pts[-1][1]], marker="s", color="black", ms=6, mfc="none", label="end"
+        )
     if track_enu_m:
-        ax.plot([p[0] for p in track_enu_m], [p[1] for p in track_enu_m], color="black", lw=1.6, label="flown track")
+        ax.plot(
+            [p[0] for p in track_enu_m],
+            [p[1] for p in track_enu_m],
+            color="black",
+            lw=1.6,
+            label="flown track",
+        )
     east_min, north_min, east_max, north_max = grid.extent_enu_m()
     ax.set_xlim(east_min, east_max)
     ax.set_ylim(north_min, north_max)
@@ -93,7 +116,9 @@ def plot_trajectory(
     ax.set_title(title or mission.name, fontsize=10)
     handles = [Patch(facecolor=_rgb01(colors[n]), label=n) for n in used]
     line_handles, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=handles + line_handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    ax.legend(
+        handles=handles + line_handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8
+    )
     fig.tight_layout()
     out = Path(out_png)
     fig.savefig(out, dpi=dpi, bbox_inches="tight")

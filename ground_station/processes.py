@@ -126,12 +126,16 @@ class ChildProcess:
             self._logs = [out_log, err_log]
         self._readers = [
             threading.Thread(
-                target=self._drain, args=(self.proc.stdout, self._stdout_lines, out_log, True),
-                name=f"{name}-stdout", daemon=True,
+                target=self._drain,
+                args=(self.proc.stdout, self._stdout_lines, out_log, True),
+                name=f"{name}-stdout",
+                daemon=True,
             ),
             threading.Thread(
-                target=self._drain, args=(self.proc.stderr, self._stderr_lines, err_log, False),
-                name=f"{name}-stderr", daemon=True,
+                target=self._drain,
+                args=(self.proc.stderr, self._stderr_lines, err_log, False),
+                name=f"{name}-stderr",
+                daemon=True,
             ),
         ]
         for t in self._readers:
@@ -141,8 +145,13 @@ class ChildProcess:
     def pid(self) -> int:
         return self.proc.pid
 
-    def _drain(self, stream: IO[str] | None, ring: collections.deque[str], sink: IO[str] | None,
-               is_stdout: bool) -> None:
+    def _drain(
+        self,
+        stream: IO[str] | None,
+        ring: collections.deque[str],
+        sink: IO[str] | None,
+        is_stdout: bool,
+    ) -> None:
         if stream is None:
             return
         for line in stream:
@@ -186,7 +195,9 @@ class ChildProcess:
                     break
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise ChildError(f"{self.name} not ready after {timeout_s:.0f} s" + self._tail_suffix())
+                    raise ChildError(
+                        f"{self.name} not ready after {timeout_s:.0f} s" + self._tail_suffix()
+                    )
                 self._cond.wait(min(left, 0.2))
         self._readers[1].join(timeout=1.0)  # let the stderr reader catch the last words
         raise ChildError(
@@ -245,8 +256,9 @@ class ProcessSupervisor:
         self.log_dir = log_dir
         self.children: list[ChildProcess] = []
 
-    def start(self, name: str, argv: Sequence[str], env: dict[str, str] | None = None,
-              nice: int = 0) -> ChildProcess:
+    def start(
+        self, name: str, argv: Sequence[str], env: dict[str, str] | None = None, nice: int = 0
+    ) -> ChildProcess:
         """Start a child; ``nice`` > 0 lowers its scheduling priority."""
         child = ChildProcess(name, argv, log_dir=self.log_dir, env=env, nice=nice)
         self.children.append(child)
@@ -261,7 +273,9 @@ class ProcessSupervisor:
         for c in self.children:
             status = c.poll()
             if status is not None:
-                raise ChildError(f"{c.name} exited unexpectedly with status {status}" + c._tail_suffix())
+                raise ChildError(
+                    f"{c.name} exited unexpectedly with status {status}" + c._tail_suffix()
+                )
 
     def close(self, grace_s: float = 5.0) -> dict[str, int | None]:
         statuses: dict[str, int | None] = {}

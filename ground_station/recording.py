@@ -94,7 +94,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "title": "rhtl.FloorTruth",
         "description": "SITL ground truth: [x, y, request] of every non-free floor cell",
         "type": "object",
-        "properties": {"t_s": {"type": "number"}, "labels": {"type": "array", "items": {"type": "array"}}},
+        "properties": {
+            "t_s": {"type": "number"},
+            "labels": {"type": "array", "items": {"type": "array"}},
+        },
     },
     "rhtl.Decision": {
         "title": "rhtl.Decision",
@@ -214,9 +217,9 @@ class RunRecorder:
         self._writer.start(profile="", library="rhtl")
         self._schema_ids: dict[str, int] = {}
         self._channels: dict[str, _Channel] = {}
-        self._queue: queue.SimpleQueue[tuple[str, str, bytes | Callable[[], bytes], float, float] | None] = (
-            queue.SimpleQueue()
-        )
+        self._queue: queue.SimpleQueue[
+            tuple[str, str, bytes | Callable[[], bytes], float, float] | None
+        ] = queue.SimpleQueue()
         self._subscribers: list[Any] = []
         self._frames_seen = 0
         self._lock = threading.Lock()
@@ -270,7 +273,9 @@ class RunRecorder:
             return
         cid = self._channel_id(topic, schema)
         n = self.counts.get(topic, 0)
-        self._writer.add_message(cid, log_time=_ns(log_t), data=payload, publish_time=_ns(pub_t), sequence=n)
+        self._writer.add_message(
+            cid, log_time=_ns(log_t), data=payload, publish_time=_ns(pub_t), sequence=n
+        )
         with self._written:
             self.counts[topic] = n + 1
             self._written.notify_all()
@@ -280,15 +285,23 @@ class RunRecorder:
         with self._written:
             return self._written.wait_for(lambda: self.counts.get(topic, 0) >= n, timeout_wall_s)
 
-    def _enqueue(self, topic: str, schema: str, data: bytes | Callable[[], bytes], pub_t_s: float | None) -> None:
+    def _enqueue(
+        self, topic: str, schema: str, data: bytes | Callable[[], bytes], pub_t_s: float | None
+    ) -> None:
         if self._closed:
             return
         now = self.clock.now_s()
         self._queue.put((topic, schema, data, now, now if pub_t_s is None else pub_t_s))
 
     # -- direct writes
-    def write_json(self, topic: str, doc: dict[str, Any], *, schema: str = "rhtl.Json",
-                   t_s: float | None = None) -> None:
+    def write_json(
+        self,
+        topic: str,
+        doc: dict[str, Any],
+        *,
+        schema: str = "rhtl.Json",
+        t_s: float | None = None,
+    ) -> None:
         """Record a JSON document produced by this process."""
         self._enqueue(topic, schema, json.dumps(doc, separators=(",", ":")).encode(), t_s)
 
@@ -312,8 +325,16 @@ class RunRecorder:
             self._metadata.append((name, dict(data)))
 
     # -- zenoh
-    def subscribe(self, session: Any, vehicle: str = keys.DEFAULT_VEHICLE, *, mocap: bool = True,
-                  observations: bool = True, frames: bool = True, frame_every: int | None = None) -> None:
+    def subscribe(
+        self,
+        session: Any,
+        vehicle: str = keys.DEFAULT_VEHICLE,
+        *,
+        mocap: bool = True,
+        observations: bool = True,
+        frames: bool = True,
+        frame_every: int | None = None,
+    ) -> None:
         """Record mocap, observations, setpoints, flight status, floor truth and camera
         frames from ``session`` (callbacks run on zenoh's threads and only enqueue). With
         ``mocap=False`` (``observations=False``) the caller feeds :meth:`write_pose`
@@ -391,7 +412,9 @@ class RunRecorder:
         self._thread.join()
         with self._lock:
             for name, media_type, data, t in self._attachments:
-                self._writer.add_attachment(create_time=t, log_time=t, name=name, media_type=media_type, data=data)
+                self._writer.add_attachment(
+                    create_time=t, log_time=t, name=name, media_type=media_type, data=data
+                )
             for name, meta in self._metadata:
                 self._writer.add_metadata(name, meta)
         self._writer.finish()
@@ -478,5 +501,7 @@ def read_recording(path: Path) -> Recording:
     except (MessageError, KeyError, TypeError, json.JSONDecodeError) as exc:
         raise RecordingError(f"{path}: malformed message ({exc})") from None
     except Exception as exc:  # the mcap reader raises its own assorted errors on bad files
-        raise RecordingError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+        raise RecordingError(
+            f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})"
+        ) from None
     return rec

@@ -12,7 +12,9 @@ import datetime as _dt
 from dataclasses import dataclass
 from pathlib import Path
 
-CAMERA_RATE_HZ = 30.0  # the SITL's default; a real camera at another rate only changes the recorded rate
+CAMERA_RATE_HZ = (
+    30.0  # the SITL's default; a real camera at another rate only changes the recorded rate
+)
 
 
 class UsageError(ValueError):
@@ -25,9 +27,13 @@ def _speed(text: str) -> str:
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive real-time factor or 'max', got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected a positive real-time factor or 'max', got {text!r}"
+        ) from None
     if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive real-time factor or 'max', got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected a positive real-time factor or 'max', got {text!r}"
+        )
     return text
 
 
@@ -35,44 +41,99 @@ def _positive(text: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected a positive number of seconds, got {text!r}"
+        ) from None
     if not v > 0 or v == float("inf"):
         raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
     return v
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="rhtl run", description="Fly a whole mission end to end (SITL or real).")
+    ap = argparse.ArgumentParser(
+        prog="rhtl run", description="Fly a whole mission end to end (SITL or real)."
+    )
     ap.add_argument("mission", type=Path, help="mission TOML file")
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--sitl", action="store_true", help="fly the bundled SITL (the default)")
-    mode.add_argument("--autopilot", metavar="URL", help="a real PX4/ArduPilot, e.g. udpin://0.0.0.0:14540")
-    ap.add_argument("--mocap", metavar="SOURCE",
-                    help="with --autopilot: natnet://HOST (start the Optitrack bridge) or zenoh (poses already published)")
-    ap.add_argument("--duration-s", type=_positive, default=150.0, help="mission time before landing (default 150)")
-    ap.add_argument("--speed", type=_speed, default="1", help="SITL real-time factor (default 1; 'max' as fast as possible)")
-    ap.add_argument("--record", type=Path, metavar="DIR", help="run directory (default runs/<timestamp>)")
+    mode.add_argument(
+        "--autopilot", metavar="URL", help="a real PX4/ArduPilot, e.g. udpin://0.0.0.0:14540"
+    )
+    ap.add_argument(
+        "--mocap",
+        metavar="SOURCE",
+        help="with --autopilot: natnet://HOST (start the Optitrack bridge) or zenoh (poses already published)",
+    )
+    ap.add_argument(
+        "--duration-s",
+        type=_positive,
+        default=150.0,
+        help="mission time before landing (default 150)",
+    )
+    ap.add_argument(
+        "--speed",
+        type=_speed,
+        default="1",
+        help="SITL real-time factor (default 1; 'max' as fast as possible)",
+    )
+    ap.add_argument(
+        "--record", type=Path, metavar="DIR", help="run directory (default runs/<timestamp>)"
+    )
     ap.add_argument("--heuristic", choices=("adaptive", "manhattan"), default="adaptive")
     ap.add_argument("--seed", type=int, help="SITL seed")
-    ap.add_argument("--zenoh-listen", metavar="LOCATOR", default="tcp/0.0.0.0:7447",
-                    help="with --autopilot: where this process listens for the other processes")
-    ap.add_argument("--zenoh-connect", metavar="LOCATOR", action="append", default=[],
-                    help="with --autopilot: also connect to these peers (the vehicle's camera publisher, "
-                         "a remote bridge, a zenoh router); the local children connect to them too")
-    ap.add_argument("--camera", metavar="SOURCE",
-                    help="with --autopilot: start `rhtl camera` on this OpenCV source (device index, /dev/videoN, "
-                         "URL, pipeline) here; without it the frames come from a camera publisher elsewhere")
-    ap.add_argument("--camera-intrinsics", metavar="FX,FY,CX,CY", help="with --camera: pinhole intrinsics in pixels")
-    ap.add_argument("--camera-size", metavar="WxH", help="with --camera: resize frames to this size first")
-    ap.add_argument("--no-vision-process", action="store_true",
-                    help="do not start `rhtl vision`; its observations come from elsewhere on zenoh")
+    ap.add_argument(
+        "--zenoh-listen",
+        metavar="LOCATOR",
+        default="tcp/0.0.0.0:7447",
+        help="with --autopilot: where this process listens for the other processes",
+    )
+    ap.add_argument(
+        "--zenoh-connect",
+        metavar="LOCATOR",
+        action="append",
+        default=[],
+        help="with --autopilot: also connect to these peers (the vehicle's camera publisher, "
+        "a remote bridge, a zenoh router); the local children connect to them too",
+    )
+    ap.add_argument(
+        "--camera",
+        metavar="SOURCE",
+        help="with --autopilot: start `rhtl camera` on this OpenCV source (device index, /dev/videoN, "
+        "URL, pipeline) here; without it the frames come from a camera publisher elsewhere",
+    )
+    ap.add_argument(
+        "--camera-intrinsics",
+        metavar="FX,FY,CX,CY",
+        help="with --camera: pinhole intrinsics in pixels",
+    )
+    ap.add_argument(
+        "--camera-size", metavar="WxH", help="with --camera: resize frames to this size first"
+    )
+    ap.add_argument(
+        "--no-vision-process",
+        action="store_true",
+        help="do not start `rhtl vision`; its observations come from elsewhere on zenoh",
+    )
     ap.add_argument("--signing-key", help="MAVLink 2 signing key (hex or passphrase)")
-    ap.add_argument("--camera-rate", type=_positive, default=CAMERA_RATE_HZ, metavar="HZ",
-                    help=f"SITL camera frames per simulated second (default {CAMERA_RATE_HZ:g})")
-    ap.add_argument("--frame-every", type=int, default=10,
-                    help="record every N-th camera frame (default 10; 0 records none and does not subscribe to frames)")
-    ap.add_argument("--startup-timeout-s", type=_positive, default=60.0,
-                    help="wall seconds each child may take to become ready (default 60)")
+    ap.add_argument(
+        "--camera-rate",
+        type=_positive,
+        default=CAMERA_RATE_HZ,
+        metavar="HZ",
+        help=f"SITL camera frames per simulated second (default {CAMERA_RATE_HZ:g})",
+    )
+    ap.add_argument(
+        "--frame-every",
+        type=int,
+        default=10,
+        help="record every N-th camera frame (default 10; 0 records none and does not subscribe to frames)",
+    )
+    ap.add_argument(
+        "--startup-timeout-s",
+        type=_positive,
+        default=60.0,
+        help="wall seconds each child may take to become ready (default 60)",
+    )
     ap.add_argument("--no-plot", action="store_true", help="skip DIR/trajectory.png")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
@@ -106,12 +167,18 @@ def parse_args(argv: list[str]) -> RunArgs:
     ns = build_parser().parse_args(argv)  # SystemExit(2) with argparse's own message
     sitl = ns.autopilot is None
     if sitl and ns.mocap is not None:
-        raise UsageError("--mocap is for a real flight (--autopilot URL); the SITL publishes its own motion capture")
+        raise UsageError(
+            "--mocap is for a real flight (--autopilot URL); the SITL publishes its own motion capture"
+        )
     mocap = ns.mocap
     if not sitl:
         if mocap is None:
-            raise UsageError("--autopilot needs --mocap natnet://HOST (or --mocap zenoh if poses are already published)")
-        if mocap != "zenoh" and not (mocap.startswith("natnet://") and len(mocap) > len("natnet://")):
+            raise UsageError(
+                "--autopilot needs --mocap natnet://HOST (or --mocap zenoh if poses are already published)"
+            )
+        if mocap != "zenoh" and not (
+            mocap.startswith("natnet://") and len(mocap) > len("natnet://")
+        ):
             raise UsageError(f"--mocap {mocap!r}: expected natnet://HOST or zenoh")
         from onboard.links import LinkUrlError, parse_link_url
 
@@ -130,9 +197,13 @@ def parse_args(argv: list[str]) -> RunArgs:
     camera: tuple[str, ...] = ()
     if ns.camera is not None:
         if sitl:
-            raise UsageError("--camera is for a real flight (--autopilot URL); the SITL renders its own camera")
+            raise UsageError(
+                "--camera is for a real flight (--autopilot URL); the SITL renders its own camera"
+            )
         if not ns.camera_intrinsics:
-            raise UsageError("--camera needs --camera-intrinsics FX,FY,CX,CY (pixels of the published image)")
+            raise UsageError(
+                "--camera needs --camera-intrinsics FX,FY,CX,CY (pixels of the published image)"
+            )
         from vision.camera_publisher import parse_intrinsics, parse_size
 
         try:
@@ -140,27 +211,51 @@ def parse_args(argv: list[str]) -> RunArgs:
             if ns.camera_size:
                 parse_size(ns.camera_size)
         except ValueError as exc:
-            raise UsageError(str(exc).replace("--intrinsics", "--camera-intrinsics").replace("--size", "--camera-size")) from None
-        camera = ("--source", ns.camera, "--intrinsics", ns.camera_intrinsics,
-                  *(("--size", ns.camera_size) if ns.camera_size else ()))
+            raise UsageError(
+                str(exc)
+                .replace("--intrinsics", "--camera-intrinsics")
+                .replace("--size", "--camera-size")
+            ) from None
+        camera = (
+            "--source",
+            ns.camera,
+            "--intrinsics",
+            ns.camera_intrinsics,
+            *(("--size", ns.camera_size) if ns.camera_size else ()),
+        )
     elif ns.camera_intrinsics or ns.camera_size:
         raise UsageError("--camera-intrinsics and --camera-size go with --camera SOURCE")
     if ns.signing_key is not None and not ns.signing_key:
         raise UsageError("--signing-key: expected a key (hex or passphrase), got an empty string")
     if sitl and ns.zenoh_connect:
-        raise UsageError("--zenoh-connect is for a real flight (--autopilot URL); the SITL's endpoints are chosen here")
+        raise UsageError(
+            "--zenoh-connect is for a real flight (--autopilot URL); the SITL's endpoints are chosen here"
+        )
     if mocap and mocap.startswith("natnet://"):
         natnet_bridge_args(mocap)  # refuse a bad URL before anything starts
     if ns.frame_every < 0:
         raise UsageError(f"--frame-every {ns.frame_every}: expected an integer >= 0")
     record = ns.record or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     return RunArgs(
-        mission_path=ns.mission, sitl=sitl, autopilot=ns.autopilot, mocap=mocap, duration_s=ns.duration_s,
-        speed=ns.speed, record=record, heuristic=ns.heuristic, seed=ns.seed, zenoh_listen=ns.zenoh_listen,
+        mission_path=ns.mission,
+        sitl=sitl,
+        autopilot=ns.autopilot,
+        mocap=mocap,
+        duration_s=ns.duration_s,
+        speed=ns.speed,
+        record=record,
+        heuristic=ns.heuristic,
+        seed=ns.seed,
+        zenoh_listen=ns.zenoh_listen,
         zenoh_connect=tuple(ns.zenoh_connect),
-        vision_process=not ns.no_vision_process, signing_key=ns.signing_key, camera=camera, frame_every=ns.frame_every,
+        vision_process=not ns.no_vision_process,
+        signing_key=ns.signing_key,
+        camera=camera,
+        frame_every=ns.frame_every,
         camera_rate_hz=ns.camera_rate,
-        startup_timeout_s=ns.startup_timeout_s, plot=not ns.no_plot, quiet=ns.quiet,
+        startup_timeout_s=ns.startup_timeout_s,
+        plot=not ns.no_plot,
+        quiet=ns.quiet,
     )
 
 
@@ -171,7 +266,9 @@ def natnet_bridge_args(url: str) -> list[str]:
 
     parts = urlsplit(url)
     if parts.scheme != "natnet" or not parts.hostname:
-        raise UsageError(f"--mocap {url!r}: expected natnet://HOST[?rigid_body=N&local=IP&up_axis=y|z&unicast=1]")
+        raise UsageError(
+            f"--mocap {url!r}: expected natnet://HOST[?rigid_body=N&local=IP&up_axis=y|z&unicast=1]"
+        )
     out = ["--server", parts.hostname]
     allowed = {"rigid_body": "--rigid-body", "local": "--local", "up_axis": "--up-axis"}
     for key, values in parse_qs(parts.query, keep_blank_values=True).items():
@@ -180,7 +277,8 @@ def natnet_bridge_args(url: str) -> list[str]:
                 out.append("--unicast")
             continue
         if key not in allowed:
-            raise UsageError(f"--mocap {url!r}: unknown parameter {key!r} (expected rigid_body, local, up_axis, unicast)")
+            raise UsageError(
+                f"--mocap {url!r}: unknown parameter {key!r} (expected rigid_body, local, up_axis, unicast)"
+            )
         out += [allowed[key], values[-1]]
     return out
-

@@ -76,10 +76,13 @@ class Stack:
     closers: list[Any] = field(default_factory=list)
 
 
-
-
-def open_ground_session(listen: list[str], connect: list[str], speed: str, frame_every: int,
-                        camera_rate_hz: float = 30.0) -> Any:
+def open_ground_session(
+    listen: list[str],
+    connect: list[str],
+    speed: str,
+    frame_every: int,
+    camera_rate_hz: float = 30.0,
+) -> Any:
     """The ground station's one zenoh session. Camera frames are downsampled (every
     ``frame_every``-th frame at the camera's simulated rate) and clock ticks capped at
     :data:`CLOCK_MAX_WALL_HZ` by zenoh itself on ingress, before any Python callback runs: at
@@ -92,9 +95,13 @@ def open_ground_session(listen: list[str], connect: list[str], speed: str, frame
     factor = 20.0 if speed == "max" else float(speed)
     frame_hz = camera_rate_hz / max(frame_every, 1) * factor
     conf = make_config(listen=listen, connect=connect)
-    rules = [{"key_expr": keys.camera_frame(), "freq": frame_hz},
-             {"key_expr": keys.sim_clock(), "freq": CLOCK_MAX_WALL_HZ}]
-    conf.insert_json5("downsampling", json.dumps([{"flows": ["ingress"], "messages": ["put"], "rules": rules}]))
+    rules = [
+        {"key_expr": keys.camera_frame(), "freq": frame_hz},
+        {"key_expr": keys.sim_clock(), "freq": CLOCK_MAX_WALL_HZ},
+    ]
+    conf.insert_json5(
+        "downsampling", json.dumps([{"flows": ["ingress"], "messages": ["put"], "rules": rules}])
+    )
     return zenoh.open(conf)
 
 
@@ -104,8 +111,17 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
     if args.sitl:
         zport, mport = free_tcp_port(), free_udp_port()
         endpoint = f"tcp/127.0.0.1:{zport}"
-        argv = [str(mission_path), "--mavlink", f"udpout:127.0.0.1:{mport}", "--zenoh-listen", endpoint,
-                "--speed", args.speed, "--camera-rate", f"{args.camera_rate_hz:g}"]
+        argv = [
+            str(mission_path),
+            "--mavlink",
+            f"udpout:127.0.0.1:{mport}",
+            "--zenoh-listen",
+            endpoint,
+            "--speed",
+            args.speed,
+            "--camera-rate",
+            f"{args.camera_rate_hz:g}",
+        ]
         if args.seed is not None:
             argv += ["--seed", str(args.seed)]
         if args.signing_key:
@@ -117,80 +133,146 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
         # zenoh peers do not route for each other: every pair needs a direct link, so we
         # listen too and the vision process connects to both of us
         own = f"tcp/127.0.0.1:{free_tcp_port()}"
-        session = open_ground_session(listen=[own], connect=[endpoint], speed=args.speed,
-                                      frame_every=args.frame_every, camera_rate_hz=args.camera_rate_hz)
+        session = open_ground_session(
+            listen=[own],
+            connect=[endpoint],
+            speed=args.speed,
+            frame_every=args.frame_every,
+            camera_rate_hz=args.camera_rate_hz,
+        )
         vision_connect = [endpoint, own]
     else:
         endpoint = _connect_locator(args.zenoh_listen)
         autopilot_url = str(args.autopilot)
-        session = open_ground_session(listen=[args.zenoh_listen], connect=list(args.zenoh_connect), speed="1",
-                                      frame_every=args.frame_every, camera_rate_hz=args.camera_rate_hz)
+        session = open_ground_session(
+            listen=[args.zenoh_listen],
+            connect=list(args.zenoh_connect),
+            speed="1",
+            frame_every=args.frame_every,
+            camera_rate_hz=args.camera_rate_hz,
+        )
         vision_connect = [endpoint, *args.zenoh_connect]
     vision_listen = f"tcp/127.0.0.1:{free_tcp_port()}"
     # real-flight sensor children (mocap bridge, camera) reach us, the vision process and the
     # remote peers directly: zenoh peers do not route for each other
-    sensor_connect = [endpoint, *args.zenoh_connect] + ([vision_listen] if args.vision_process else [])
+    sensor_connect = [endpoint, *args.zenoh_connect] + (
+        [vision_listen] if args.vision_process else []
+    )
     if not args.sitl and args.mocap and args.mocap.startswith("natnet://"):
-        sup.start("mocap-bridge", rhtl_argv("mocap-bridge", *natnet_bridge_args(args.mocap),
-                                            *(a for ep in sensor_connect for a in ("--zenoh-connect", ep))))
+        sup.start(
+            "mocap-bridge",
+            rhtl_argv(
+                "mocap-bridge",
+                *natnet_bridge_args(args.mocap),
+                *(a for ep in sensor_connect for a in ("--zenoh-connect", ep)),
+            ),
+        )
     if not args.sitl and args.camera:
-        sup.start("camera", rhtl_argv("camera", *args.camera,
-                                      *(a for ep in sensor_connect for a in ("--zenoh-connect", ep))))
+        sup.start(
+            "camera",
+            rhtl_argv(
+                "camera",
+                *args.camera,
+                *(a for ep in sensor_connect for a in ("--zenoh-connect", ep)),
+            ),
+        )
     subscribers: list[Any] = []
     clock: Any
     if args.sitl:
         try:
             clock, clock_sub = follow_sim_clock(session, args.startup_timeout_s)
         except TimeoutError:
-            raise ChildError(f"no SITL clock tick on zenoh ({endpoint}) within {args.startup_timeout_s:.0f} s") from None
+            raise ChildError(
+                f"no SITL clock tick on zenoh ({endpoint}) within {args.startup_timeout_s:.0f} s"
+            ) from None
         subscribers.append(clock_sub)
     else:
         clock = WallClock()
     if args.vision_process:
         # vision runs niced: when the CPU is short, a late observation only delays a decision
         # (the runner waits for it), while a late setpoint or mocap pose trips a failsafe
-        sup.start("vision", rhtl_argv("vision", str(mission_path), "--zenoh-listen", vision_listen,
-                                      *(a for ep in vision_connect for a in ("--zenoh-connect", ep))),
-                  nice=VISION_NICE)
-    return Stack(session=session, clock=clock, autopilot_url=autopilot_url, zenoh_endpoint=endpoint,
-                 sitl_ready=ready, subscribers=subscribers)
+        sup.start(
+            "vision",
+            rhtl_argv(
+                "vision",
+                str(mission_path),
+                "--zenoh-listen",
+                vision_listen,
+                *(a for ep in vision_connect for a in ("--zenoh-connect", ep)),
+            ),
+            nice=VISION_NICE,
+        )
+    return Stack(
+        session=session,
+        clock=clock,
+        autopilot_url=autopilot_url,
+        zenoh_endpoint=endpoint,
+        sitl_ready=ready,
+        subscribers=subscribers,
+    )
 
 
-def make_flight(mission: Mission, stack: Stack, args: RunArgs, run_dir: Path, poses: PoseTracker) -> Any:
+def make_flight(
+    mission: Mission, stack: Stack, args: RunArgs, run_dir: Path, poses: PoseTracker
+) -> Any:
     """The flight interface over the MAVLink backend (issue 5's API)."""
     from onboard.flight_interface import FlightInterface
     from onboard.mavlink_backend import MavlinkBackend
     from onboard.safety import DEFAULT_LIMITS
 
-    backend = MavlinkBackend(stack.autopilot_url, stack.clock, signing_key=args.signing_key,
-                             tlog_path=str(run_dir / "flight.tlog"))
+    backend = MavlinkBackend(
+        stack.autopilot_url,
+        stack.clock,
+        signing_key=args.signing_key,
+        tlog_path=str(run_dir / "flight.tlog"),
+    )
     backend.connect()
     stack.closers.append(backend.close)
     # link loss after three missed 1 Hz heartbeats (MAVSDK's timeout) rather than one and a
     # half: a single late heartbeat must not land a mission; the motion-capture limits stay
-    limits = dataclasses.replace(DEFAULT_LIMITS, link_lost_s=max(DEFAULT_LIMITS.link_lost_s, LINK_LOST_S))
-    return FlightInterface(backend, mission.grid, mission.vehicle.altitude_m, stack.clock, stack.pose_source,
-                           session=stack.session, limits=limits)
+    limits = dataclasses.replace(
+        DEFAULT_LIMITS, link_lost_s=max(DEFAULT_LIMITS.link_lost_s, LINK_LOST_S)
+    )
+    return FlightInterface(
+        backend,
+        mission.grid,
+        mission.vehicle.altitude_m,
+        stack.clock,
+        stack.pose_source,
+        session=stack.session,
+        limits=limits,
+    )
 
 
-def wait_inputs(sup: ProcessSupervisor, poses: PoseTracker, observations: ObservationBuffer,
-                 timeout_s: float, need_vision: bool) -> None:
+def wait_inputs(
+    sup: ProcessSupervisor,
+    poses: PoseTracker,
+    observations: ObservationBuffer,
+    timeout_s: float,
+    need_vision: bool,
+) -> None:
     """Motion capture and (if vision is ours) a first observation, checking the children."""
     deadline = time.monotonic() + timeout_s
     while poses.wait_first(0.2) is None:
         sup.check_alive()
         if time.monotonic() > deadline:
-            raise ChildError(f"no motion-capture pose on zenoh ({keys.mocap_pose()}) within {timeout_s:.0f} s")
+            raise ChildError(
+                f"no motion-capture pose on zenoh ({keys.mocap_pose()}) within {timeout_s:.0f} s"
+            )
     while need_vision and not observations.wait_first(0.2):
         sup.check_alive()
         if time.monotonic() > deadline:
-            raise ChildError(f"no vision observation on zenoh ({keys.vision_observation()}) within {timeout_s:.0f} s")
+            raise ChildError(
+                f"no vision observation on zenoh ({keys.vision_observation()}) within {timeout_s:.0f} s"
+            )
 
 
 # ----------------------------------------------------------------------------- main
 
 
-def subscribe_inputs(stack: Stack, poses: PoseTracker, observations: ObservationBuffer, floor: list[Any]) -> None:
+def subscribe_inputs(
+    stack: Stack, poses: PoseTracker, observations: ObservationBuffer, floor: list[Any]
+) -> None:
     from rhtl.messages import FloorTruth
 
     def on_floor(sample: Any) -> None:
@@ -198,7 +280,9 @@ def subscribe_inputs(stack: Stack, poses: PoseTracker, observations: Observation
             floor.append(FloorTruth.from_bytes(sample.payload.to_bytes()))
 
     s = stack.session
-    stack.pose_source = poses  # one subscription feeds the flight interface, the runner and the recorder
+    stack.pose_source = (
+        poses  # one subscription feeds the flight interface, the runner and the recorder
+    )
     stack.subscribers += [
         s.declare_subscriber(keys.mocap_pose(), poses.on_sample),
         s.declare_subscriber(keys.vision_observation(), observations.on_sample),
@@ -209,7 +293,9 @@ def subscribe_inputs(stack: Stack, poses: PoseTracker, observations: Observation
 def sitl_stats(session: Any, timeout_s: float = 2.0) -> dict[str, Any] | None:
     """The SITL's own counters (steps, frames, faults, pacing lag), from its control queryable."""
     try:
-        replies = session.get(keys.sim_control(), payload=json.dumps({"op": "stats"}).encode(), timeout=timeout_s)
+        replies = session.get(
+            keys.sim_control(), payload=json.dumps({"op": "stats"}).encode(), timeout=timeout_s
+        )
         for reply in replies:
             if reply.ok is not None:
                 doc = json.loads(reply.ok.payload.to_bytes())

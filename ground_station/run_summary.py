@@ -68,7 +68,9 @@ def avoid_timeline_from_floor(floor: Iterable[FloorTruth], avoid: Iterable[str])
     )
 
 
-def avoid_timeline_from_mission(mission: Mission, visited: Sequence[Visit], t0_s: float = 0.0) -> AvoidTimeline:
+def avoid_timeline_from_mission(
+    mission: Mission, visited: Sequence[Visit], t0_s: float = 0.0
+) -> AvoidTimeline:
     """The avoidance cells over time as the mission file schedules them (real flights).
     ``at_s`` counts from ``t0_s`` (take-off); ``after_visit`` from the first visit."""
     avoid = set(mission.spec.avoid)
@@ -131,7 +133,11 @@ def track_safety(
         if inside is not None and inside != inside_prev:
             violations.append({"cell": list(inside), "t_s": round(p.t_s, 3)})
         inside_prev = inside
-        d = 0.0 if inside is not None else min(distance_to_cell_m(grid, c, east, north) for c in active)
+        d = (
+            0.0
+            if inside is not None
+            else min(distance_to_cell_m(grid, c, east, north) for c in active)
+        )
         min_d = d if min_d is None else min(min_d, d)
     return violations, min_d
 
@@ -171,7 +177,9 @@ def build_summary(
         "mission": mission.name,
         "status": status,
         "reason": reason,
-        "served": [{"request": s.request, "cell": list(s.cell), "t_s": round(s.t_s, 3)} for s in served],
+        "served": [
+            {"request": s.request, "cell": list(s.cell), "t_s": round(s.t_s, 3)} for s in served
+        ],
         "static_word": [s.request for s in served if s.request in static],
         "visited": [{"cell": list(v.cell), "t_s": round(v.t_s, 3)} for v in visited],
         "violations": violations,

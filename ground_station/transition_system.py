@@ -66,4 +66,6 @@ def build_transition_system(mission: Mission, metric: CellMetric) -> TransitionS
             w = metric.distance(q, q2)
             if w != float("inf"):
                 weights[(q, q2)] = w
-    return TransitionSystem(states=states, initial=mission.vehicle.start, labels=labels, weights=weights)
+    return TransitionSystem(
+        states=states, initial=mission.vehicle.start, labels=labels, weights=weights
+    )

@@ -84,7 +84,9 @@ class FlightBackend(Protocol):
     def connect(self, timeout_s: float = 10.0) -> None:
         """Open the link and wait for the autopilot's first heartbeat."""
 
-    def wait_ready(self, health: HealthRequirement = DEFAULT_HEALTH, timeout_s: float = 20.0) -> Telemetry:
+    def wait_ready(
+        self, health: HealthRequirement = DEFAULT_HEALTH, timeout_s: float = 20.0
+    ) -> Telemetry:
         """Wait for heartbeat and health; raise :class:`BackendError` on timeout."""
 
     def arm(self, timeout_s: float = 5.0) -> None: ...
@@ -115,7 +117,9 @@ class FlightBackend(Protocol):
     def close(self) -> None: ...
 
 
-def disarm_after_landing(disarm: Callable[[], None], clock: Clock, timeout_s: float = 5.0, period_s: float = 0.5) -> None:
+def disarm_after_landing(
+    disarm: Callable[[], None], clock: Clock, timeout_s: float = 5.0, period_s: float = 0.5
+) -> None:
     """Disarm once landed, retrying while the autopilot refuses: its land detector may lag
     ours (or MAVSDK's landed flag), and PX4 denies a disarm until it has seen the touchdown
     (it usually disarms by itself soon after). Raises the last :class:`BackendError`."""

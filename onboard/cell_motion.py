@@ -26,7 +26,9 @@ class ArrivalParams:
 
     def __post_init__(self) -> None:
         if self.margin_m < 0 or self.dwell_s < 0 or self.max_speed_mps <= 0:
-            raise ValueError("ArrivalParams: expected margin_m >= 0, dwell_s >= 0, max_speed_mps > 0")
+            raise ValueError(
+                "ArrivalParams: expected margin_m >= 0, dwell_s >= 0, max_speed_mps > 0"
+            )
 
 
 DEFAULT_ARRIVAL = ArrivalParams()
@@ -46,7 +48,10 @@ class ArrivalDetector:
     def update(self, t_s: float, pos_enu_m: Point, speed_mps: float) -> bool:
         if self.arrived_at_s is not None:
             return True
-        inside = self.target.contains(pos_enu_m, self._margin_m) and speed_mps <= self.params.max_speed_mps
+        inside = (
+            self.target.contains(pos_enu_m, self._margin_m)
+            and speed_mps <= self.params.max_speed_mps
+        )
         if not inside:
             self._inside_since_s = None
             return False

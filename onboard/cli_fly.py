@@ -49,11 +49,17 @@ def parse_path(text: str, grid: Grid) -> list[Cell]:
         try:
             x, y = (int(v) for v in part.split(","))
         except ValueError:
-            raise BadInput(f"--path item {i + 1} {part.strip()!r}: expected X,Y with integers") from None
+            raise BadInput(
+                f"--path item {i + 1} {part.strip()!r}: expected X,Y with integers"
+            ) from None
         if not grid.contains((x, y)):
-            raise BadInput(f"--path item {i + 1} [{x}, {y}]: outside the {grid.size[0]}x{grid.size[1]} grid")
+            raise BadInput(
+                f"--path item {i + 1} [{x}, {y}]: outside the {grid.size[0]}x{grid.size[1]} grid"
+            )
         if cells and abs(x - cells[-1][0]) + abs(y - cells[-1][1]) > 1:
-            raise BadInput(f"--path item {i + 1} [{x}, {y}]: not adjacent to [{cells[-1][0]}, {cells[-1][1]}]")
+            raise BadInput(
+                f"--path item {i + 1} [{x}, {y}]: not adjacent to [{cells[-1][0]}, {cells[-1][1]}]"
+            )
         cells.append((x, y))
     if not cells:
         raise BadInput('--path: expected cells like "3,1;3,2;4,2"')
@@ -68,22 +74,54 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _OneLineParser(prog="rhtl fly", description="Fly a cell path with the vector-field controller.")
+    p = _OneLineParser(
+        prog="rhtl fly", description="Fly a cell path with the vector-field controller."
+    )
     p.add_argument("mission", help="mission TOML file")
-    p.add_argument("--path", required=True, help='cells "X,Y;X,Y;..." (adjacent; the first may be the start cell)')
+    p.add_argument(
+        "--path",
+        required=True,
+        help='cells "X,Y;X,Y;..." (adjacent; the first may be the start cell)',
+    )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--sitl", action="store_true", help="start the bundled SITL and fly it")
-    src.add_argument("--autopilot", metavar="URL", help="udpin://0.0.0.0:14540, udpout://H:P, tcp://H:P, serial:///dev/X:BAUD")
+    src.add_argument(
+        "--autopilot",
+        metavar="URL",
+        help="udpin://0.0.0.0:14540, udpout://H:P, tcp://H:P, serial:///dev/X:BAUD",
+    )
     p.add_argument("--speed", type=float, default=1.0, help="SITL real-time factor (with --sitl)")
-    p.add_argument("--sitl-autopilot", choices=("px4", "ardupilot"), default="px4", help="SITL flavour")
+    p.add_argument(
+        "--sitl-autopilot", choices=("px4", "ardupilot"), default="px4", help="SITL flavour"
+    )
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
     p.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or a passphrase)")
     p.add_argument("--tlog", help="write the MAVLink link to this .tlog (pymavlink backend)")
-    p.add_argument("--zenoh-connect", action="append", default=[], help="zenoh endpoint to connect to (real flights)")
-    p.add_argument("--zenoh-listen", action="append", default=[], help="zenoh endpoint to listen on (real flights)")
+    p.add_argument(
+        "--zenoh-connect",
+        action="append",
+        default=[],
+        help="zenoh endpoint to connect to (real flights)",
+    )
+    p.add_argument(
+        "--zenoh-listen",
+        action="append",
+        default=[],
+        help="zenoh endpoint to listen on (real flights)",
+    )
     p.add_argument("--vehicle", default="quad", help="vehicle name in the zenoh keys")
-    p.add_argument("--sitl-arg", action="append", default=[], help="extra argument passed to the SITL (repeatable)")
-    p.add_argument("--timeout", type=float, default=60.0, help="wall seconds to wait for the SITL, clock and mocap")
+    p.add_argument(
+        "--sitl-arg",
+        action="append",
+        default=[],
+        help="extra argument passed to the SITL (repeatable)",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=60.0,
+        help="wall seconds to wait for the SITL, clock and mocap",
+    )
     return p
 
 
@@ -99,11 +137,17 @@ def main(argv: Sequence[str]) -> int:
         require_flight_triggers(mission)
         path = parse_path(args.path, mission.grid)
         if args.signing_key is not None and not args.signing_key:
-            raise BadInput("--signing-key: expected a key (64 hex digits or a passphrase), got an empty string")
+            raise BadInput(
+                "--signing-key: expected a key (64 hex digits or a passphrase), got an empty string"
+            )
         if args.backend == "mavsdk" and args.signing_key:
-            raise BadInput("--signing-key needs the pymavlink backend (MAVSDK's python API does not expose signing)")
+            raise BadInput(
+                "--signing-key needs the pymavlink backend (MAVSDK's python API does not expose signing)"
+            )
         if args.backend == "mavsdk" and args.tlog:
-            raise BadInput("--tlog needs the pymavlink backend (MAVSDK does not expose the raw link)")
+            raise BadInput(
+                "--tlog needs the pymavlink backend (MAVSDK does not expose the raw link)"
+            )
         make_config(listen=args.zenoh_listen, connect=args.zenoh_connect)
         if args.speed <= 0:
             raise BadInput(f"--speed {args.speed}: expected a positive real-time factor")
@@ -114,7 +158,9 @@ def main(argv: Sequence[str]) -> int:
         if path[0] != mission.vehicle.start and args.sitl:
             sc = mission.vehicle.start
             if abs(path[0][0] - sc[0]) + abs(path[0][1] - sc[1]) > 1:
-                raise BadInput(f"--path starts at {list(path[0])}, not at or next to the start cell {list(sc)}")
+                raise BadInput(
+                    f"--path starts at {list(path[0])}, not at or next to the start cell {list(sc)}"
+                )
     except (MissionError, BadInput, ValueError) as exc:
         print(f"rhtl fly: {exc}", file=sys.stderr)
         return 2
@@ -128,14 +174,18 @@ def make_backend(kind: str, url: str, clock: Any, signing_key: str | None, tlog:
         from onboard.mavsdk_backend import MavsdkBackend
 
         if signing_key:
-            raise BadInput("--signing-key needs the pymavlink backend (MAVSDK's python API does not expose signing)")
+            raise BadInput(
+                "--signing-key needs the pymavlink backend (MAVSDK's python API does not expose signing)"
+            )
         return MavsdkBackend(url, clock)
     from onboard.mavlink_backend import MavlinkBackend
 
     return MavlinkBackend(url, clock, signing_key=signing_key, tlog_path=tlog)
 
 
-def fly(mission: Mission, mission_path: Path, path: list[Cell], args: argparse.Namespace) -> dict[str, Any]:
+def fly(
+    mission: Mission, mission_path: Path, path: list[Cell], args: argparse.Namespace
+) -> dict[str, Any]:
     """Fly ``path``; always lands and cleans up. Returns the summary."""
     from onboard.flight_interface import FlightAborted, FlightInterface
     from onboard.mocap_forwarder import MocapSubscriber
@@ -162,14 +212,28 @@ def fly(mission: Mission, mission_path: Path, path: list[Cell], args: argparse.N
                 url, connect, listen = args.autopilot, args.zenoh_connect, args.zenoh_listen
             session = open_session(listen=listen, connect=connect)
             stack.callback(session.close)
-            clock, _clock_sub = follow_sim_clock(session, args.timeout) if args.sitl else (WallClock(), None)
+            clock, _clock_sub = (
+                follow_sim_clock(session, args.timeout) if args.sitl else (WallClock(), None)
+            )
             poses = MocapSubscriber(session, clock, vehicle=args.vehicle)
             if poses.wait_first(args.timeout) is None:
-                hint = "" if args.sitl or args.zenoh_connect else " (give --zenoh-connect to reach the mocap bridge or camera host)"
+                hint = (
+                    ""
+                    if args.sitl or args.zenoh_connect
+                    else " (give --zenoh-connect to reach the mocap bridge or camera host)"
+                )
                 raise RuntimeError(f"no motion-capture pose within {args.timeout:.0f} s{hint}")
             backend = make_backend(args.backend, url, clock, args.signing_key, args.tlog)
             stack.callback(backend.close)
-            fi = FlightInterface(backend, mission.grid, mission.vehicle.altitude_m, clock, poses, session=session, vehicle=args.vehicle)
+            fi = FlightInterface(
+                backend,
+                mission.grid,
+                mission.vehicle.altitude_m,
+                clock,
+                poses,
+                session=session,
+                vehicle=args.vehicle,
+            )
             try:
                 start = fi.take_off()
                 t0 = start.t_s
@@ -178,7 +242,9 @@ def fly(mission: Mission, mission_path: Path, path: list[Cell], args: argparse.N
                     if cell == fi.cell and cell == path[0]:
                         continue
                     r = fi.fly_to(cell)
-                    summary["cells_reached"].append({"cell": list(r.cell), "t_s": round(r.t_s - t0, 3)})
+                    summary["cells_reached"].append(
+                        {"cell": list(r.cell), "t_s": round(r.t_s - t0, 3)}
+                    )
                 fi.land()
                 summary["status"] = "ok"
             except FlightAborted as exc:

@@ -161,12 +161,20 @@ class FlightInterface:
         self.ready_timeout_s = ready_timeout_s
         # Pose capture times are on our clock when both follow the SITL's simulated clock;
         # a real bridge stamps poses with its own process's clock, so only arrival counts.
-        self.pose_times_on_clock = isinstance(clock, FollowerClock) if pose_times_on_clock is None else pose_times_on_clock
+        self.pose_times_on_clock = (
+            isinstance(clock, FollowerClock) if pose_times_on_clock is None else pose_times_on_clock
+        )
         self.safety = SafetyMonitor(Rect.from_bounds(grid.extent_enu_m()), limits)
         self.safety.add_listener(self._publish_transition)
         self._forwarder = MocapForwarder(backend, pose_source, clock) if forward_mocap else None
-        self._pub_setpoint = session.declare_publisher(keys.flight_setpoint(vehicle)) if session is not None else None
-        self._pub_status = session.declare_publisher(keys.flight_status(vehicle)) if session is not None else None
+        self._pub_setpoint = (
+            session.declare_publisher(keys.flight_setpoint(vehicle))
+            if session is not None
+            else None
+        )
+        self._pub_status = (
+            session.declare_publisher(keys.flight_status(vehicle)) if session is not None else None
+        )
         self._cond = threading.Condition()
         self._move: _Move | None = None
         self._cell: Cell | None = None
@@ -221,21 +229,27 @@ class FlightInterface:
         t = self.clock.now_s
         try:
             self.backend.connect()
-            if self._forwarder is not None:  # an estimator that needs external vision is healthy only with it
+            if (
+                self._forwarder is not None
+            ):  # an estimator that needs external vision is healthy only with it
                 self._forwarder.start()
             self.backend.wait_ready(self.health, timeout_s=self.ready_timeout_s)
             start = self._cell_now()
             self._cell = start
             self.safety.transition(State.ARMING, t(), f"ready over cell {list(start)}")
             self.backend.arm()
-            self.safety.transition(State.TAKING_OFF, t(), f"armed; taking off to {self.altitude_m:.2f} m")
+            self.safety.transition(
+                State.TAKING_OFF, t(), f"armed; taking off to {self.altitude_m:.2f} m"
+            )
             self.backend.take_off(self.altitude_m)
         except (BackendError, ClockStalled, FlightAborted) as exc:
             reason = exc.reason if isinstance(exc, FlightAborted) else str(exc)
             self._fail_before_flight(reason)
             raise FlightAborted(reason) from None
         self._set_hold(start)
-        self._loop_thread = threading.Thread(target=self._loop, name="flight-setpoints", daemon=True)
+        self._loop_thread = threading.Thread(
+            target=self._loop, name="flight-setpoints", daemon=True
+        )
         self._loop_thread.start()
         # PX4 refuses OFFBOARD unless setpoints are already streaming
         self._wait_clock(max(0.5, 10 * self.period_s))
@@ -286,7 +300,9 @@ class FlightInterface:
             raise RuntimeError("fly_to before take_off")
         target = (int(cell[0]), int(cell[1]))
         if not self.grid.contains(target):
-            raise ValueError(f"cell {list(target)} is outside the {self.grid.size[0]}x{self.grid.size[1]} grid")
+            raise ValueError(
+                f"cell {list(target)} is outside the {self.grid.size[0]}x{self.grid.size[1]} grid"
+            )
         cur = self._cell
         if abs(target[0] - cur[0]) + abs(target[1] - cur[1]) > 1:
             raise ValueError(f"cell {list(target)} is not adjacent to the current cell {list(cur)}")
@@ -313,11 +329,15 @@ class FlightInterface:
                     raise FlightAborted(self._abort)
                 if move.reached is not None:
                     self._cell = move.target
-                    self._planner_t_s = max(move.reached.t_s, self.clock.now_s())  # the planner's turn
+                    self._planner_t_s = max(
+                        move.reached.t_s, self.clock.now_s()
+                    )  # the planner's turn
                     return move.reached
                 self._cond.wait(0.05)
             if self.clock.now_s() > deadline:
-                self._abort_and_land(f"cell {list(move.target)} not reached within {self.move_timeout_s:.0f} s")
+                self._abort_and_land(
+                    f"cell {list(move.target)} not reached within {self.move_timeout_s:.0f} s"
+                )
 
     def hold(self, duration_s: float) -> None:
         """Hold the current cell for ``duration_s`` of clock time."""
@@ -359,7 +379,9 @@ class FlightInterface:
         mocap_age = self._mocap_age(t, pose, pose_clock)
         with self._cond:
             move = self._move
-        planner_age = t - self._planner_t_s if move is not None and move.reached is not None else None
+        planner_age = (
+            t - self._planner_t_s if move is not None and move.reached is not None else None
+        )
         n_fs = len(self.safety.failsafes)
         verdict = self.safety.assess(
             t, mocap_age, link_age, planner_age, None if pose is None else pose.pos_enu_m,
@@ -384,15 +406,23 @@ class FlightInterface:
             if not self.safety.guard_setpoint(p, vel_enu):
                 here = self.grid.cell_at_enu_m(p[0], p[1]) or move.current
                 r = self._rect(here)
-                vel_enu = CellTransitionField(r, r, self.field_params).velocity_enu_mps(p, self.altitude_m)
+                vel_enu = CellTransitionField(r, r, self.field_params).velocity_enu_mps(
+                    p, self.altitude_m
+                )
                 mode = "geocage_hold"
-                self.safety.record_failsafe(t, "geocage", f"setpoint would leave the geocage; holding in {list(here)}")
+                self.safety.record_failsafe(
+                    t, "geocage", f"setpoint would leave the geocage; holding in {list(here)}"
+                )
                 self._publish_failsafes(n_fs)
             exc = excursion_m(p, move.rects)
             self._rec.max_excursion_m = max(self._rec.max_excursion_m, exc)
             v = self._velocity.velocity_enu_mps()
             speed = math.inf if v is None else math.hypot(v[0], v[1])
-            if move.arrival is not None and move.reached is None and move.arrival.update(t, p, speed):
+            if (
+                move.arrival is not None
+                and move.reached is None
+                and move.arrival.update(t, p, speed)
+            ):
                 with self._cond:
                     move.reached = CellReached(move.target, t)
                     self._move = _Move(
@@ -416,7 +446,9 @@ class FlightInterface:
             self._pub_setpoint.put(json.dumps(doc, separators=(",", ":")).encode())
         return True
 
-    def _mocap_age(self, t: float, pose: MocapPose | None, arrival_clock_s: float | None) -> float | None:
+    def _mocap_age(
+        self, t: float, pose: MocapPose | None, arrival_clock_s: float | None
+    ) -> float | None:
         """Seconds since the latest pose, or None without one. With a shared clock the
         smaller of arrival age and capture age counts: a burst of clock ticks handled before
         a pose callback in this process must not look like a motion-capture gap."""
@@ -461,13 +493,19 @@ class FlightInterface:
         log.error("flight aborted: %s", reason)
         t = self.clock.now_s()
         if not land:
-            if self.safety.state != State.EMERGENCY and self.safety.state in (State.TAKING_OFF, State.FLYING, State.HOLDING):
+            if self.safety.state != State.EMERGENCY and self.safety.state in (
+                State.TAKING_OFF,
+                State.FLYING,
+                State.HOLDING,
+            ):
                 self.safety.transition(State.EMERGENCY, t, reason)
             self._landed.set()
             return
         if self.safety.state in (State.TAKING_OFF, State.FLYING, State.HOLDING, State.EMERGENCY):
             self.safety.transition(State.LANDING, t, f"abort: {reason}")
-        self._landing_thread = threading.Thread(target=self._do_land, name="flight-land", daemon=True)
+        self._landing_thread = threading.Thread(
+            target=self._do_land, name="flight-land", daemon=True
+        )
         self._landing_thread.start()
 
     def _do_land(self) -> None:
@@ -503,7 +541,9 @@ class FlightInterface:
             self._landing_thread.join()
         state = self.safety.state
         if state in (State.TAKING_OFF, State.FLYING, State.HOLDING, State.EMERGENCY):
-            reason = "landing on request" if state != State.EMERGENCY else "landing after the emergency"
+            reason = (
+                "landing on request" if state != State.EMERGENCY else "landing after the emergency"
+            )
             self.safety.transition(State.LANDING, self.clock.now_s(), reason)
             self._landed.clear()
             self._do_land()
@@ -527,7 +567,9 @@ class FlightInterface:
             setpoint_jitter_ms=float(np.std(periods_ms)),
             mocap_to_setpoint_ms_p50=None if lat is None else float(np.percentile(lat, 50)),
             mocap_to_setpoint_ms_p99=None if lat is None else float(np.percentile(lat, 99)),
-            setpoint_compute_ms_p99=float(np.percentile(self._rec.compute_ms, 99)) if self._rec.compute_ms else None,
+            setpoint_compute_ms_p99=float(np.percentile(self._rec.compute_ms, 99))
+            if self._rec.compute_ms
+            else None,
             max_excursion_m=self._rec.max_excursion_m,
             failsafes=tuple(self.safety.failsafes),
             transitions=tuple(t.to_json_dict() for t in self.safety.transitions),

@@ -18,7 +18,9 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-EXPECTED = "expected udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT or serial:///dev/DEVICE[:BAUD]"
+EXPECTED = (
+    "expected udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT or serial:///dev/DEVICE[:BAUD]"
+)
 DEFAULT_BAUD = 57600
 
 
@@ -53,7 +55,9 @@ class LinkSpec:
         return f"{self.scheme}://{self.host}:{self.port}"
 
 
-_NET_RE = re.compile(r"^(udpin|udpout|tcp)://(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.\-]+):(?P<port>\d+)$")
+_NET_RE = re.compile(
+    r"^(udpin|udpout|tcp)://(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.\-]+):(?P<port>\d+)$"
+)
 _SERIAL_RE = re.compile(r"^serial://(?P<dev>/[^:]+)(?::(?P<baud>\d+))?$")
 
 

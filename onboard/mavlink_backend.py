@@ -146,7 +146,9 @@ class MavlinkBackend:
     def connect(self, timeout_s: float = 10.0) -> None:
         if self._conn is not None:
             return
-        kwargs: dict[str, Any] = dict(source_system=self._src[0], source_component=self._src[1], autoreconnect=True)
+        kwargs: dict[str, Any] = dict(
+            source_system=self._src[0], source_component=self._src[1], autoreconnect=True
+        )
         if self.spec.scheme == "serial":
             kwargs["baud"] = self.spec.baud
         try:
@@ -159,7 +161,9 @@ class MavlinkBackend:
         conn.WIRE_PROTOCOL_VERSION = "2.0"
         conn.first_byte = False
         if self._key is not None:
-            conn.setup_signing(self._key, sign_outgoing=True, allow_unsigned_callback=_allow_unsigned_heartbeat)
+            conn.setup_signing(
+                self._key, sign_outgoing=True, allow_unsigned_callback=_allow_unsigned_heartbeat
+            )
         if self._tlog_path:
             self._tlog = open(self._tlog_path, "wb")  # noqa: SIM115 - closed in close()
         self._conn = conn
@@ -167,7 +171,11 @@ class MavlinkBackend:
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
             self._threads.append(t)
-        self._wait(lambda: self._hb is not None, timeout_s, f"a heartbeat from the autopilot on {self.spec}")
+        self._wait(
+            lambda: self._hb is not None,
+            timeout_s,
+            f"a heartbeat from the autopilot on {self.spec}",
+        )
         log.info("autopilot %s (sys %d comp %d) on %s", self._autopilot, *self._target, self.spec)
 
     def close(self) -> None:
@@ -228,7 +236,12 @@ class MavlinkBackend:
             while not self._stop.is_set():
                 self._send(
                     mavlink2.MAVLink_heartbeat_message(
-                        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
+                        mavlink2.MAV_TYPE_GCS,
+                        mavlink2.MAV_AUTOPILOT_INVALID,
+                        0,
+                        0,
+                        mavlink2.MAV_STATE_ACTIVE,
+                        3,
                     )
                 )
                 self.clock.sleep(1.0)
@@ -241,7 +254,10 @@ class MavlinkBackend:
         kind = msg.get_type()
         with self._state_lock:
             if kind == "HEARTBEAT":
-                if msg.type == mavlink2.MAV_TYPE_GCS or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+                if (
+                    msg.type == mavlink2.MAV_TYPE_GCS
+                    or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID
+                ):
                     return
                 if self._hb is None:
                     self._target = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -262,7 +278,11 @@ class MavlinkBackend:
             elif kind == "COMMAND_ACK":
                 self._acks[msg.command] = msg
             elif kind == "STATUSTEXT":
-                text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
+                text = (
+                    msg.text
+                    if isinstance(msg.text, str)
+                    else bytes(msg.text).decode("utf-8", "replace")
+                )
                 self._texts.append(text.rstrip("\x00"))
                 log.info("autopilot says: %s", text)
             else:
@@ -289,7 +309,9 @@ class MavlinkBackend:
         return px4_mode_name(self._hb.custom_mode)
 
     def _armed(self) -> bool:
-        return bool(self._hb is not None and self._hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        return bool(
+            self._hb is not None and self._hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        )
 
     def _sensors_healthy(self) -> bool | None:
         s = self._sys_status
@@ -324,7 +346,9 @@ class MavlinkBackend:
                 status_texts=tuple(self._texts),
             )
 
-    def wait_ready(self, health: HealthRequirement = DEFAULT_HEALTH, timeout_s: float = 20.0) -> Telemetry:
+    def wait_ready(
+        self, health: HealthRequirement = DEFAULT_HEALTH, timeout_s: float = 20.0
+    ) -> Telemetry:
         self.connect(timeout_s)
 
         def ready() -> bool:
@@ -332,7 +356,10 @@ class MavlinkBackend:
                 return False
             if health.sensors_healthy and not self._sensors_healthy():
                 return False
-            return not (health.local_position and (self._lpos_t is None or self.clock.now_s() - self._lpos_t > 1.0))
+            return not (
+                health.local_position
+                and (self._lpos_t is None or self.clock.now_s() - self._lpos_t > 1.0)
+            )
 
         try:
             self._wait(ready, timeout_s, "autopilot health (sensors healthy and a local position)")
@@ -341,13 +368,17 @@ class MavlinkBackend:
         return self.telemetry()
 
     # ------------------------------------------------------------------ commands
-    def _command(self, command: int, params: tuple[float, ...], timeout_s: float = 3.0, what: str = "") -> None:
+    def _command(
+        self, command: int, params: tuple[float, ...], timeout_s: float = 3.0, what: str = ""
+    ) -> None:
         name = what or mavlink2.enums["MAV_CMD"][command].name
         p = (list(params) + [0.0] * 7)[:7]
         for confirmation in range(3):
             with self._state_lock:
                 self._acks.pop(command, None)
-            self._send(mavlink2.MAVLink_command_long_message(*self._target, command, confirmation, *p))
+            self._send(
+                mavlink2.MAVLink_command_long_message(*self._target, command, confirmation, *p)
+            )
             deadline = self.clock.now_s() + timeout_s / 3.0
             while self.clock.now_s() < deadline:
                 with self._state_lock:
@@ -359,7 +390,11 @@ class MavlinkBackend:
                 elif ack is not None:
                     if ack.result == mavlink2.MAV_RESULT_ACCEPTED:
                         return
-                    result = mavlink2.enums["MAV_RESULT"][ack.result].name if ack.result in mavlink2.enums["MAV_RESULT"] else ack.result
+                    result = (
+                        mavlink2.enums["MAV_RESULT"][ack.result].name
+                        if ack.result in mavlink2.enums["MAV_RESULT"]
+                        else ack.result
+                    )
                     texts = f" ({self._texts[-1]})" if self._texts else ""
                     raise BackendError(f"{name} refused by the autopilot: {result}{texts}")
                 self.clock.sleep(0.01)
@@ -368,7 +403,9 @@ class MavlinkBackend:
     def set_mode(self, mode: str, timeout_s: float = 5.0) -> None:
         if self._autopilot == "ardupilot":
             if mode not in ARDUPILOT_MODES:
-                raise BackendError(f"unknown ArduPilot mode {mode!r} (known: {', '.join(ARDUPILOT_MODES)})")
+                raise BackendError(
+                    f"unknown ArduPilot mode {mode!r} (known: {', '.join(ARDUPILOT_MODES)})"
+                )
             main, sub = ARDUPILOT_MODES[mode], 0
         else:
             if mode not in PX4_MODES:
@@ -376,7 +413,9 @@ class MavlinkBackend:
             main, sub = PX4_MODES[mode]
         flag = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         self._command(mavlink2.MAV_CMD_DO_SET_MODE, (flag, main, sub), what=f"DO_SET_MODE {mode}")
-        self._wait(lambda: self._mode_name() == mode, timeout_s, f"the heartbeat to report mode {mode}")
+        self._wait(
+            lambda: self._mode_name() == mode, timeout_s, f"the heartbeat to report mode {mode}"
+        )
 
     def arm(self, timeout_s: float = 5.0) -> None:
         if self._autopilot == "ardupilot" and self._mode_name() != "GUIDED":
@@ -397,7 +436,9 @@ class MavlinkBackend:
             g = self._gpos
             param7 = (g.alt - g.relative_alt) / 1000.0 + altitude_m if g is not None else math.nan
         nan = math.nan
-        self._command(mavlink2.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, nan, nan, nan, param7), what="NAV_TAKEOFF")
+        self._command(
+            mavlink2.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, nan, nan, nan, param7), what="NAV_TAKEOFF"
+        )
 
         def high_enough() -> bool:
             h = self._height_m()
@@ -414,7 +455,11 @@ class MavlinkBackend:
         if self._autopilot == "ardupilot":
             self.set_mode("LAND")
         else:
-            self._command(mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan), what="NAV_LAND")
+            self._command(
+                mavlink2.MAV_CMD_NAV_LAND,
+                (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan),
+                what="NAV_LAND",
+            )
 
         def on_ground() -> bool:
             if not self._armed():

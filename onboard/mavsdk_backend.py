@@ -44,7 +44,12 @@ from rhtl.frames import quat_to_euler
 
 log = logging.getLogger(__name__)
 
-_MODE_NAMES = {"OFFBOARD": "OFFBOARD", "HOLD": "AUTO.LOITER", "TAKEOFF": "AUTO.TAKEOFF", "LAND": "AUTO.LAND"}
+_MODE_NAMES = {
+    "OFFBOARD": "OFFBOARD",
+    "HOLD": "AUTO.LOITER",
+    "TAKEOFF": "AUTO.TAKEOFF",
+    "LAND": "AUTO.LAND",
+}
 
 
 class MavsdkBackend:
@@ -55,7 +60,9 @@ class MavsdkBackend:
         self.clock = clock
         self.call_timeout_s = call_timeout_s
         self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(target=self._loop.run_forever, name="mavsdk-loop", daemon=True)
+        self._thread = threading.Thread(
+            target=self._loop.run_forever, name="mavsdk-loop", daemon=True
+        )
         self._mavsdk: Any = None
         self._system: Any = None
         self._action: Any = None
@@ -76,7 +83,9 @@ class MavsdkBackend:
             return fut.result(timeout=self.call_timeout_s)
         except TimeoutError:
             fut.cancel()
-            raise BackendError(f"MAVSDK {what}: no answer within {self.call_timeout_s:.0f} s") from None
+            raise BackendError(
+                f"MAVSDK {what}: no answer within {self.call_timeout_s:.0f} s"
+            ) from None
         except BackendError:
             raise
         except Exception as exc:  # MAVSDK raises its own error types per plugin
@@ -152,7 +161,9 @@ class MavsdkBackend:
                 self._snap = Telemetry(
                     t_s=t,
                     connected=connected,
-                    autopilot="px4" if "PX4" in ap else ("ardupilot" if "ARDU" in ap else "unknown"),
+                    autopilot="px4"
+                    if "PX4" in ap
+                    else ("ardupilot" if "ARDU" in ap else "unknown"),
                     armed=bool(armed),
                     mode=_MODE_NAMES.get(mode, mode),
                     offboard=mode == "OFFBOARD",
@@ -183,7 +194,9 @@ class MavsdkBackend:
         with self._lock:
             return replace(self._snap, t_s=self.clock.now_s())
 
-    def wait_ready(self, health: HealthRequirement = DEFAULT_HEALTH, timeout_s: float = 20.0) -> Telemetry:
+    def wait_ready(
+        self, health: HealthRequirement = DEFAULT_HEALTH, timeout_s: float = 20.0
+    ) -> Telemetry:
         self.connect(timeout_s)
         return self._wait(
             lambda s: s.connected and (not health.sensors_healthy or bool(s.sensors_healthy)),
@@ -212,7 +225,9 @@ class MavsdkBackend:
         from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
 
         vn, ve, vd = (float(v) for v in vel_ned_mps)
-        self._fire(self._offboard.set_velocity_ned(VelocityNedYaw(vn, ve, vd, math.degrees(yaw_ned_rad))))
+        self._fire(
+            self._offboard.set_velocity_ned(VelocityNedYaw(vn, ve, vd, math.degrees(yaw_ned_rad)))
+        )
 
     def start_offboard(self, timeout_s: float = 5.0) -> None:
         self._run(self._offboard.start(), "offboard start")
@@ -227,7 +242,9 @@ class MavsdkBackend:
         elif mode in ("AUTO.LOITER", "HOLD"):
             self._run(self._action.hold(), "hold")
         else:
-            raise BackendError(f"mode {mode!r} is not available through MAVSDK's Action/Offboard plugins")
+            raise BackendError(
+                f"mode {mode!r} is not available through MAVSDK's Action/Offboard plugins"
+            )
 
     def land(self, timeout_s: float = 30.0) -> None:
         self._run(self._action.land(), "land")

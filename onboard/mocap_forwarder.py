@@ -135,7 +135,9 @@ def vision_pose_from_mocap(pose: MocapPose, vel_enu_mps: np.ndarray | None) -> V
 class MocapForwarder:
     """Forwards new poses to the autopilot at ``rate_hz`` of the clock, on its own thread."""
 
-    def __init__(self, backend: FlightBackend, source: PoseSource, clock: Clock, rate_hz: float = 40.0) -> None:
+    def __init__(
+        self, backend: FlightBackend, source: PoseSource, clock: Clock, rate_hz: float = 40.0
+    ) -> None:
         if not 30.0 <= rate_hz <= 50.0:
             raise ValueError(f"mocap forwarding rate {rate_hz} Hz: expected 30..50 Hz")
         self.backend = backend
@@ -160,7 +162,9 @@ class MocapForwarder:
                 return
             self._last_sent_t_s = pose.t_s
             try:
-                self.backend.send_vision_pose(vision_pose_from_mocap(pose, self._estimator.velocity_enu_mps()))
+                self.backend.send_vision_pose(
+                    vision_pose_from_mocap(pose, self._estimator.velocity_enu_mps())
+                )
                 self.sent += 1
             except Exception as exc:  # the link may be closing; never break the subscriber
                 log.debug("mocap forward: %s", exc)
@@ -187,7 +191,9 @@ class MocapForwarder:
             return False
         self._last_seq = key
         self._estimator.add(pose)
-        self.backend.send_vision_pose(vision_pose_from_mocap(pose, self._estimator.velocity_enu_mps()))
+        self.backend.send_vision_pose(
+            vision_pose_from_mocap(pose, self._estimator.velocity_enu_mps())
+        )
         self.sent += 1
         return True
 

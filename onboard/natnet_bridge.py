@@ -53,26 +53,40 @@ def natnet_to_pose(
     x, y, z, w = (float(c) for c in rot_xyzw)
     r = m @ quat_to_matrix((w, x, y, z)) @ m.T
     q = matrix_to_quat(r)
-    return MocapPose(t_s=t_s, pos_enu_m=(float(p[0]), float(p[1]), float(p[2])), quat_enu_flu_wxyz=q, seq=seq)
+    return MocapPose(
+        t_s=t_s, pos_enu_m=(float(p[0]), float(p[1]), float(p[2])), quat_enu_flu_wxyz=q, seq=seq
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="rhtl mocap-bridge", description="Bridge Optitrack NatNet rigid-body poses to zenoh.")
+    p = argparse.ArgumentParser(
+        prog="rhtl mocap-bridge", description="Bridge Optitrack NatNet rigid-body poses to zenoh."
+    )
     p.add_argument("--server", default="127.0.0.1", help="Motive (NatNet server) IP address")
-    p.add_argument("--local", default="127.0.0.1", help="this machine's IP address on the Motive network")
+    p.add_argument(
+        "--local", default="127.0.0.1", help="this machine's IP address on the Motive network"
+    )
     p.add_argument("--unicast", action="store_true", help="unicast instead of multicast")
-    p.add_argument("--rigid-body", type=int, default=1, help="streaming ID of the vehicle's rigid body")
+    p.add_argument(
+        "--rigid-body", type=int, default=1, help="streaming ID of the vehicle's rigid body"
+    )
     p.add_argument("--up-axis", choices=("y", "z"), default="y", help="Motive's up axis")
     p.add_argument("--vehicle", default="quad", help="vehicle name in the zenoh key")
-    p.add_argument("--zenoh-listen", action="append", default=[], help="zenoh endpoint to listen on")
-    p.add_argument("--zenoh-connect", action="append", default=[], help="zenoh endpoint to connect to")
+    p.add_argument(
+        "--zenoh-listen", action="append", default=[], help="zenoh endpoint to listen on"
+    )
+    p.add_argument(
+        "--zenoh-connect", action="append", default=[], help="zenoh endpoint to connect to"
+    )
     return p
 
 
 class NatNetBridge:
     """Publishes the chosen rigid body of every NatNet frame on zenoh."""
 
-    def __init__(self, session: Any, clock: Any, rigid_body_id: int, vehicle: str, up_axis: str) -> None:
+    def __init__(
+        self, session: Any, clock: Any, rigid_body_id: int, vehicle: str, up_axis: str
+    ) -> None:
         from rhtl import keys
 
         self.clock = clock
@@ -87,7 +101,9 @@ class NatNetBridge:
                 continue
             if rb.tracking_valid is False:
                 return
-            pose = natnet_to_pose(rb.pos, rb.rot, self.clock.now_s(), frame.prefix.frame_number, self.up_axis)
+            pose = natnet_to_pose(
+                rb.pos, rb.rot, self.clock.now_s(), frame.prefix.frame_number, self.up_axis
+            )
             self._pub.put(pose.to_bytes())
             self.published += 1
             return
@@ -98,7 +114,10 @@ def main(argv: Sequence[str]) -> int:
     try:
         import natnet
     except ImportError:
-        print("rhtl mocap-bridge: the 'natnet' package is not installed (pip install 'rhtl[natnet]')", file=sys.stderr)
+        print(
+            "rhtl mocap-bridge: the 'natnet' package is not installed (pip install 'rhtl[natnet]')",
+            file=sys.stderr,
+        )
         return 1
     from rhtl.clock import EpochClock
     from rhtl.zenoh_config import open_session
@@ -117,14 +136,20 @@ def main(argv: Sequence[str]) -> int:
     stop = threading.Event()
     try:
         with client:
-            print(f"mocap-bridge: NatNet {args.server} rigid body {args.rigid_body} -> zenoh", flush=True)
+            print(
+                f"mocap-bridge: NatNet {args.server} rigid body {args.rigid_body} -> zenoh",
+                flush=True,
+            )
             client.run_async()
             while not stop.wait(1.0):
                 log.info("published %d poses", bridge.published)
     except KeyboardInterrupt:
         pass
     except (OSError, natnet.NatNetError) as exc:
-        print(f"rhtl mocap-bridge: NatNet server {args.server}: {type(exc).__name__}: {exc or 'no answer'}", file=sys.stderr)
+        print(
+            f"rhtl mocap-bridge: NatNet server {args.server}: {type(exc).__name__}: {exc or 'no answer'}",
+            file=sys.stderr,
+        )
         return 1
     finally:
         session.close()

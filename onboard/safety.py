@@ -86,7 +86,12 @@ class Transition:
     reason: str
 
     def to_json_dict(self) -> dict[str, object]:
-        return {"t_s": round(self.t_s, 4), "from": self.from_state.value, "to": self.to_state.value, "reason": self.reason}
+        return {
+            "t_s": round(self.t_s, 4),
+            "from": self.from_state.value,
+            "to": self.to_state.value,
+            "reason": self.reason,
+        }
 
 
 @dataclass(frozen=True)
@@ -156,12 +161,22 @@ class SafetyMonitor:
         if self.state not in AIRBORNE:
             return Verdict(Action.FOLLOW)
         if link_age_s is None or link_age_s > lim.link_lost_s:
-            detail = f"no heartbeat for {link_age_s if link_age_s is not None else float('inf'):.2f} s"
+            detail = (
+                f"no heartbeat for {link_age_s if link_age_s is not None else float('inf'):.2f} s"
+            )
             self.record_failsafe(t_s, "link_lost", detail)
-            self.transition(State.EMERGENCY, t_s, f"link to the autopilot lost ({detail}); autopilot failsafe in charge")
+            self.transition(
+                State.EMERGENCY,
+                t_s,
+                f"link to the autopilot lost ({detail}); autopilot failsafe in charge",
+            )
             return Verdict(Action.REPORT, detail)
         if mocap_age_s is None or mocap_age_s > lim.mocap_land_s:
-            detail = "no motion capture" if mocap_age_s is None else f"motion capture stale for {mocap_age_s * 1000:.0f} ms"
+            detail = (
+                "no motion capture"
+                if mocap_age_s is None
+                else f"motion capture stale for {mocap_age_s * 1000:.0f} ms"
+            )
             self.record_failsafe(t_s, "mocap_lost", detail)
             return Verdict(Action.LAND, detail)
         if not offboard:
@@ -171,15 +186,25 @@ class SafetyMonitor:
             if not self._mocap_zeroing:
                 self._mocap_zeroing = True
                 detail = f"motion capture stale for {mocap_age_s * 1000:.0f} ms; zero velocity"
-                self.record_failsafe(t_s, "mocap_stale", detail, dedupe=False)  # gated: once per episode
+                self.record_failsafe(
+                    t_s, "mocap_stale", detail, dedupe=False
+                )  # gated: once per episode
             return Verdict(Action.ZERO_VELOCITY, "motion capture stale")
         self._mocap_zeroing = False
         if pos_enu_m is not None and not self.in_geocage(pos_enu_m):
             detail = f"position {[round(float(c), 3) for c in pos_enu_m[:2]]} outside the geocage"
             self.record_failsafe(t_s, "geocage", detail)
             return Verdict(Action.LAND, detail)
-        if planner_age_s is not None and planner_age_s > lim.planner_silent_s and self.state == State.FLYING:
-            self.transition(State.HOLDING, t_s, f"planner silent for {planner_age_s:.1f} s; holding in the current cell")
+        if (
+            planner_age_s is not None
+            and planner_age_s > lim.planner_silent_s
+            and self.state == State.FLYING
+        ):
+            self.transition(
+                State.HOLDING,
+                t_s,
+                f"planner silent for {planner_age_s:.1f} s; holding in the current cell",
+            )
         return Verdict(Action.FOLLOW)
 
     def guard_setpoint(self, pos_enu_m: Point, vel_enu_mps: Point) -> bool:

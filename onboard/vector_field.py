@@ -56,7 +56,9 @@ class Rect:
 
     def __post_init__(self) -> None:
         if not (self.max_enu_m[0] > self.min_enu_m[0] and self.max_enu_m[1] > self.min_enu_m[1]):
-            raise ValueError(f"rectangle {self.min_enu_m}..{self.max_enu_m}: expected max > min on both axes")
+            raise ValueError(
+                f"rectangle {self.min_enu_m}..{self.max_enu_m}: expected max > min on both axes"
+            )
 
     @classmethod
     def from_bounds(cls, bounds: Sequence[float]) -> Rect:
@@ -199,13 +201,17 @@ def control_to_facet_violations(
     n_e = exit_facet.normal
     for k in range(4):
         if not n_e @ vertex_vel[k] > tol:
-            bad.append(f"vertex {verts[k].tolist()}: velocity {vertex_vel[k].tolist()} does not point out through the exit facet")
+            bad.append(
+                f"vertex {verts[k].tolist()}: velocity {vertex_vel[k].tolist()} does not point out through the exit facet"
+            )
     for f in ALL_FACETS:
         if f == exit_facet:
             continue
         for k in f.vertex_indices():
             if not f.normal @ vertex_vel[k] < -tol:
-                bad.append(f"vertex {verts[k].tolist()}: velocity {vertex_vel[k].tolist()} does not enter blocked facet {f}")
+                bad.append(
+                    f"vertex {verts[k].tolist()}: velocity {vertex_vel[k].tolist()} does not enter blocked facet {f}"
+                )
     return bad
 
 
@@ -216,7 +222,9 @@ def invariance_violations(rect: Rect, vertex_vel: np.ndarray, tol: float = 0.0) 
     for f in ALL_FACETS:
         for k in f.vertex_indices():
             if not f.normal @ vertex_vel[k] < -tol:
-                bad.append(f"vertex {verts[k].tolist()}: velocity {vertex_vel[k].tolist()} leaves through facet {f}")
+                bad.append(
+                    f"vertex {verts[k].tolist()}: velocity {vertex_vel[k].tolist()} leaves through facet {f}"
+                )
     return bad
 
 
@@ -241,7 +249,13 @@ class FieldParams:
     max_climb_mps: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("speed_mps", "lateral_speed_mps", "max_speed_mps", "altitude_gain_per_s", "max_climb_mps"):
+        for name in (
+            "speed_mps",
+            "lateral_speed_mps",
+            "max_speed_mps",
+            "altitude_gain_per_s",
+            "max_climb_mps",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FieldParams.{name}: expected a positive number")
 
@@ -254,7 +268,9 @@ class CellTransitionField:
     ``target == current``): control-to-facet on the current rectangle, invariance on the
     target, continuous across the shared facet."""
 
-    def __init__(self, current: Rect, target: Rect, params: FieldParams = DEFAULT_FIELD_PARAMS) -> None:
+    def __init__(
+        self, current: Rect, target: Rect, params: FieldParams = DEFAULT_FIELD_PARAMS
+    ) -> None:
         self.current = current
         self.target = target
         self.params = params
@@ -268,7 +284,9 @@ class CellTransitionField:
         else:
             self.exit_facet = shared_facet(current, target)
             self.gains_per_s = invariance_gains(target, self.exit_facet.axis, a, b)
-            self.current_vertex_vel = control_to_facet_vertex_velocities(current, self.exit_facet, a, b)
+            self.current_vertex_vel = control_to_facet_vertex_velocities(
+                current, self.exit_facet, a, b
+            )
         self.target_vertex_vel = invariance_vertex_velocities(target, self.gains_per_s)
 
     def in_target_region(self, p_enu_m: Point) -> bool:

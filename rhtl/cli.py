@@ -16,20 +16,33 @@ import sys
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "automaton": ("ground_station.cli_automaton", "translate LTL to a Büchi automaton or scLTL to a DFA"),
-    "plan": ("ground_station.cli_plan", "run the receding-horizon planner on the grid, without physics"),
+    "automaton": (
+        "ground_station.cli_automaton",
+        "translate LTL to a Büchi automaton or scLTL to a DFA",
+    ),
+    "plan": (
+        "ground_station.cli_plan",
+        "run the receding-horizon planner on the grid, without physics",
+    ),
     "sitl": ("sitl.cli", "start the bundled quadrotor SITL (MAVLink, mocap, camera on zenoh)"),
     "fly": ("onboard.cli_fly", "fly a given cell path with the vector-field controller"),
     "vision": ("vision.cli", "classify floor cells in camera frames (process or one image)"),
     "run": ("ground_station.cli_run", "fly a whole mission end to end (SITL or real autopilot)"),
     "replay": ("ground_station.cli_replay", "replay a recorded run through the planner"),
     "mocap-bridge": ("onboard.natnet_bridge", "bridge an Optitrack NatNet stream to zenoh poses"),
-    "camera": ("vision.camera_publisher", "publish a real downward camera (OpenCV source) on zenoh"),
+    "camera": (
+        "vision.camera_publisher",
+        "publish a real downward camera (OpenCV source) on zenoh",
+    ),
 }
 
 
 def _usage() -> str:
-    lines = ["usage: rhtl COMMAND [options]   (rhtl COMMAND --help for a command's options)", "", "commands:"]
+    lines = [
+        "usage: rhtl COMMAND [options]   (rhtl COMMAND --help for a command's options)",
+        "",
+        "commands:",
+    ]
     width = max(len(n) for n in SUBCOMMANDS)
     for name, (_, help_text) in SUBCOMMANDS.items():
         lines.append(f"  {name.ljust(width)}  {help_text}")
@@ -71,7 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except Exception as exc:  # the last line of defence: report in one line, log the trace
         logging.getLogger(__name__).debug("unexpected failure", exc_info=True)
-        print(f"rhtl {name}: {type(exc).__name__}: {exc} (RHTL_LOG=debug shows the trace)", file=sys.stderr)
+        print(
+            f"rhtl {name}: {type(exc).__name__}: {exc} (RHTL_LOG=debug shows the trace)",
+            file=sys.stderr,
+        )
         return 1
 
 

@@ -165,6 +165,7 @@ class FollowerClock(_ConditionClock):
                 if self._t < t_s and time.monotonic() - self._last_tick_wall > self.stall_wall_s:
                     raise ClockStalled(f"no clock tick for {self.stall_wall_s:.1f} s of wall time")
 
+
 # ----------------------------------------------------------------------------- extrapolating follower
 # A follower of the SITL's clock that does not wake every waiter on every tick.
 #
@@ -192,7 +193,9 @@ class FollowerClock(_ConditionClock):
 class ExtrapolatingFollowerClock:
     """Follows remote clock ticks, extrapolating between them (see the notes above)."""
 
-    def __init__(self, stall_wall_s: float = 5.0, max_lead_s: float = 0.02, poll_wall_s: float = 0.002) -> None:
+    def __init__(
+        self, stall_wall_s: float = 5.0, max_lead_s: float = 0.02, poll_wall_s: float = 0.002
+    ) -> None:
         self.stall_wall_s = stall_wall_s
         self.max_lead_s = max_lead_s
         self.poll_wall_s = poll_wall_s

@@ -27,5 +27,7 @@ def follow_sim_clock(
     sub = session.declare_subscriber(keys.sim_clock(), on_tick)
     if not clock.wait_started(timeout_wall_s):
         sub.undeclare()
-        raise TimeoutError(f"no SITL clock tick on {keys.sim_clock()} within {timeout_wall_s:.0f} s")
+        raise TimeoutError(
+            f"no SITL clock tick on {keys.sim_clock()} within {timeout_wall_s:.0f} s"
+        )
     return clock, sub

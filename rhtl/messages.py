@@ -113,8 +113,12 @@ class CameraFrame:
         k = self.intrinsics
         img = np.ascontiguousarray(self.image_bgr, dtype=np.uint8)
         if img.shape != (k.height, k.width, 3):
-            raise MessageError(f"frame shape {img.shape} does not match intrinsics {k.width}x{k.height}")
-        head = _FRAME.pack(b"RFRM", 1, self.seq, self.t_s, k.width, k.height, k.fx, k.fy, k.cx, k.cy)
+            raise MessageError(
+                f"frame shape {img.shape} does not match intrinsics {k.width}x{k.height}"
+            )
+        head = _FRAME.pack(
+            b"RFRM", 1, self.seq, self.t_s, k.width, k.height, k.fx, k.fy, k.cx, k.cy
+        )
         return head + img.tobytes()
 
     @classmethod
@@ -122,7 +126,9 @@ class CameraFrame:
         _, _, seq, t, w, h, fx, fy, cx, cy = _unpack(_FRAME, b"RFRM", data, "camera frame")
         n = w * h * 3
         if len(data) != _FRAME.size + n:
-            raise MessageError(f"camera frame of {w}x{h} needs {n} pixel bytes, got {len(data) - _FRAME.size}")
+            raise MessageError(
+                f"camera frame of {w}x{h} needs {n} pixel bytes, got {len(data) - _FRAME.size}"
+            )
         img = np.frombuffer(data, dtype=np.uint8, count=n, offset=_FRAME.size).reshape(h, w, 3)
         return cls(t_s=t, seq=seq, intrinsics=CameraIntrinsics(w, h, fx, fy, cx, cy), image_bgr=img)
 

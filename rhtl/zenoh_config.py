@@ -34,7 +34,9 @@ def make_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zeno
     (zenoh locators such as ``tcp/127.0.0.1:7447``)."""
     for ep in (*listen, *connect):
         if not isinstance(ep, str) or not _LOCATOR_RE.match(ep):
-            raise ZenohEndpointError(f"zenoh endpoint {ep!r}: expected a locator like tcp/127.0.0.1:7447")
+            raise ZenohEndpointError(
+                f"zenoh endpoint {ep!r}: expected a locator like tcp/127.0.0.1:7447"
+            )
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -55,6 +57,10 @@ def open_session(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zen
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
-        where = ", ".join([*(f"listen {ep}" for ep in listen), *(f"connect {ep}" for ep in connect)])
+        where = ", ".join(
+            [*(f"listen {ep}" for ep in listen), *(f"connect {ep}" for ep in connect)]
+        )
         reason = str(exc).split(" at /")[0]  # drop zenoh's source locations
-        raise ZenohOpenError(f"cannot open a zenoh session ({where or 'no endpoints'}): {reason}") from None
+        raise ZenohOpenError(
+            f"cannot open a zenoh session ({where or 'no endpoints'}): {reason}"
+        ) from None

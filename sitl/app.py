@@ -82,7 +82,9 @@ class SitlOptions:
 class Simulation:
     """Everything in the simulated world, stepped by :meth:`step`."""
 
-    def __init__(self, mission: Mission, options: SitlOptions, session: zenoh.Session | None) -> None:
+    def __init__(
+        self, mission: Mission, options: SitlOptions, session: zenoh.Session | None
+    ) -> None:
         self.mission = mission
         self.options = options
         self.clock = ManualClock(0.0)
@@ -94,7 +96,9 @@ class Simulation:
         self.start_enu_m = (cx, cy, 0.0)
         self.vehicle = Quadrotor(options.vehicle, pos_enu_m=self.start_enu_m, yaw_enu_rad=0.0)
         self.controller = CascadeController(options.vehicle)
-        settings = AutopilotSettings(takeoff_alt_m=mission.vehicle.altitude_m, require_external_vision=options.require_ev)
+        settings = AutopilotSettings(
+            takeoff_alt_m=mission.vehicle.altitude_m, require_external_vision=options.require_ev
+        )
         self.core = AutopilotCore(self.vehicle, self.controller, settings)
         self.frame = LocalFrame(self.start_enu_m)
         self.dialect: AutopilotDialect
@@ -106,10 +110,16 @@ class Simulation:
             mav_module = ardupilotmega
         else:
             raise ValueError(f"--autopilot {options.autopilot!r}: expected px4 or ardupilot")
-        self.links = [MavlinkLink(options.mavlink, "mavlink", mav_module, self.faults, options.signing_key, 0)]
+        self.links = [
+            MavlinkLink(options.mavlink, "mavlink", mav_module, self.faults, options.signing_key, 0)
+        ]
         if options.gcs is not None:
-            self.links.append(MavlinkLink(options.gcs, "gcs", mav_module, self.faults, options.signing_key, 1))
-        self.server = MavlinkServer(self.links, self.dialect, self.core, self.frame, options.origin, mav_module)
+            self.links.append(
+                MavlinkLink(options.gcs, "gcs", mav_module, self.faults, options.signing_key, 1)
+            )
+        self.server = MavlinkServer(
+            self.links, self.dialect, self.core, self.frame, options.origin, mav_module
+        )
 
         self.session = session
         self._pub_mocap = self._pub_clock = self._pub_frame = self._pub_floor = None
@@ -123,7 +133,9 @@ class Simulation:
                 keys.camera_frame(), congestion_control=zenoh.CongestionControl.DROP, express=True
             )
             self._pub_floor = session.declare_publisher(keys.sim_floor(), congestion_control=block)
-        self.mocap = MocapSystem(options.mocap, self.faults, np.random.default_rng(options.seed + 2), self._publish_mocap)
+        self.mocap = MocapSystem(
+            options.mocap, self.faults, np.random.default_rng(options.seed + 2), self._publish_mocap
+        )
         self.last_mocap: MocapPose | None = None
 
         from sitl.floor import Floor  # raises FloorError for at_step triggers
@@ -133,7 +145,11 @@ class Simulation:
         if options.camera:
             from sitl.camera import CameraConfig, FloorRenderer
 
-            cam = CameraConfig(width=options.camera_width, height=options.camera_height, rate_hz=options.camera_rate_hz)
+            cam = CameraConfig(
+                width=options.camera_width,
+                height=options.camera_height,
+                rate_hz=options.camera_rate_hz,
+            )
             self.renderer = FloorRenderer(mission, cam, seed=options.seed)
         self._camera_rng = np.random.default_rng(options.seed + 3)
         self._frame_seq = 0
@@ -191,7 +207,9 @@ class Simulation:
         if self.faults.drop_camera_frame():
             return
         t0 = time.perf_counter()
-        img = self.renderer.render(self.floor.labels(), tuple(s.pos_enu_m), tuple(s.q_enu_flu_wxyz), self._camera_rng)
+        img = self.renderer.render(
+            self.floor.labels(), tuple(s.pos_enu_m), tuple(s.q_enu_flu_wxyz), self._camera_rng
+        )
         self.render_s_total += time.perf_counter() - t0
         self.frames_rendered += 1
         if self._pub_frame is not None:
@@ -238,8 +256,12 @@ class Simulation:
                 "frames_rendered": self.frames_rendered,
                 "rejected_unsigned": sum(link.rejected_unsigned for link in self.links),
                 "commands_received": self.server.commands_received,
-                "max_lag_wall_s": None if self.pacer is None else round(self.pacer.max_lag_wall_s, 4),
-                "forgiven_wall_s": None if self.pacer is None else round(self.pacer.forgiven_wall_s, 4),
+                "max_lag_wall_s": None
+                if self.pacer is None
+                else round(self.pacer.max_lag_wall_s, 4),
+                "forgiven_wall_s": None
+                if self.pacer is None
+                else round(self.pacer.forgiven_wall_s, 4),
             }
         raise ValueError(f"unknown op {op!r} (expected truth, faults or stats)")
 

@@ -31,7 +31,13 @@ from sitl.dialect import LocalFrame, Param, ParamTable, Result, param_int, setpo
 log = logging.getLogger(__name__)
 
 STABILIZE, GUIDED, LOITER, LAND, BRAKE = 0, 4, 5, 9, 17
-MODE_NAMES = {STABILIZE: "STABILIZE", GUIDED: "GUIDED", LOITER: "LOITER", LAND: "LAND", BRAKE: "BRAKE"}
+MODE_NAMES = {
+    STABILIZE: "STABILIZE",
+    GUIDED: "GUIDED",
+    LOITER: "LOITER",
+    LAND: "LAND",
+    BRAKE: "BRAKE",
+}
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 FORCE_MAGIC = 21196
 _VELOCITY_FRAMES = (
@@ -57,10 +63,29 @@ class ArduPilotDialect:
         self.params = ParamTable(
             [
                 Param("GUID_TIMEOUT", 3.0, minimum=0.1, maximum=5.0),
-                Param("PILOT_TKOFF_ALT", st.takeoff_alt_m * 100.0, minimum=0.0, maximum=1000.0, on_set=self._set_tko_alt_cm),
-                Param("WPNAV_SPEED_UP", st.takeoff_speed_mps * 100.0, minimum=10.0, maximum=1000.0, on_set=self._set_up_cms),
+                Param(
+                    "PILOT_TKOFF_ALT",
+                    st.takeoff_alt_m * 100.0,
+                    minimum=0.0,
+                    maximum=1000.0,
+                    on_set=self._set_tko_alt_cm,
+                ),
+                Param(
+                    "WPNAV_SPEED_UP",
+                    st.takeoff_speed_mps * 100.0,
+                    minimum=10.0,
+                    maximum=1000.0,
+                    on_set=self._set_up_cms,
+                ),
                 Param("LAND_SPEED", 50.0, minimum=30.0, maximum=200.0, on_set=self._set_land_cms),
-                Param("DISARM_DELAY", st.disarm_preflight_s, is_int=True, minimum=0, maximum=127, on_set=self._set_disarm),
+                Param(
+                    "DISARM_DELAY",
+                    st.disarm_preflight_s,
+                    is_int=True,
+                    minimum=0,
+                    maximum=127,
+                    on_set=self._set_disarm,
+                ),
                 Param("SYSID_THISMAV", 1.0, is_int=True, minimum=1, maximum=255),
             ],
             int_bytewise=False,
@@ -158,17 +183,27 @@ class ArduPilotDialect:
         position_given = any(not math.isnan(x) for x in target.pos_enu_m)
         self.last_velocity_target_s = None if position_given else now_s
         self._stopped = False
-        if self.core.armed and (self.core.in_air or any(not math.isnan(x) for x in target.vel_enu_mps)):
+        if self.core.armed and (
+            self.core.in_air or any(not math.isnan(x) for x in target.vel_enu_mps)
+        ):
             self.core.follow_external(target)
         else:
             self.core.set_external_target(target)
 
     def update(self, now_s: float) -> list[str]:
         t = self.last_velocity_target_s
-        if self.mode == GUIDED and t is not None and not self._stopped and now_s - t > self.params.value("GUID_TIMEOUT"):
+        if (
+            self.mode == GUIDED
+            and t is not None
+            and not self._stopped
+            and now_s - t > self.params.value("GUID_TIMEOUT")
+        ):
             self._stopped = True
             self.core.hold()
-            log.warning("ardupilot: no GUIDED velocity for %.1f s, stopping", self.params.value("GUID_TIMEOUT"))
+            log.warning(
+                "ardupilot: no GUIDED velocity for %.1f s, stopping",
+                self.params.value("GUID_TIMEOUT"),
+            )
             self._pending_text.append("Guided: velocity target timed out, stopping")
         out, self._pending_text = self._pending_text, []
         return out

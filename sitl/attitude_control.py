@@ -28,8 +28,16 @@ from sitl.vehicle import VehicleParams
 
 @dataclass(frozen=True)
 class AttitudeGains:
-    attitude_p_per_s: tuple[float, float, float] = (6.5, 6.5, 2.8)  # PX4 MC_ROLL_P, MC_PITCH_P, MC_YAW_P
-    max_rate_radps: tuple[float, float, float] = (3.8, 3.8, 1.6)  # ~220 deg/s roll/pitch, ~90 deg/s yaw
+    attitude_p_per_s: tuple[float, float, float] = (
+        6.5,
+        6.5,
+        2.8,
+    )  # PX4 MC_ROLL_P, MC_PITCH_P, MC_YAW_P
+    max_rate_radps: tuple[float, float, float] = (
+        3.8,
+        3.8,
+        1.6,
+    )  # ~220 deg/s roll/pitch, ~90 deg/s yaw
     rate_p_per_s: tuple[float, float, float] = (18.0, 18.0, 8.0)
     rate_i_per_s2: tuple[float, float, float] = (10.0, 10.0, 5.0)
     rate_d: tuple[float, float, float] = (0.15, 0.15, 0.0)
@@ -51,10 +59,18 @@ class AttitudeController:
         self._max = tuple(gains.max_rate_radps)
 
     def rate_setpoint_flu_radps(
-        self, q_enu_flu_wxyz: np.ndarray, q_des_enu_flu_wxyz: np.ndarray, yaw_rate_ff_radps: float = 0.0
+        self,
+        q_enu_flu_wxyz: np.ndarray,
+        q_des_enu_flu_wxyz: np.ndarray,
+        yaw_rate_ff_radps: float = 0.0,
     ) -> np.ndarray:
         # plain floats: this runs every physics step and numpy is slow on 3-vectors
-        q = (float(q_enu_flu_wxyz[0]), float(q_enu_flu_wxyz[1]), float(q_enu_flu_wxyz[2]), float(q_enu_flu_wxyz[3]))
+        q = (
+            float(q_enu_flu_wxyz[0]),
+            float(q_enu_flu_wxyz[1]),
+            float(q_enu_flu_wxyz[2]),
+            float(q_enu_flu_wxyz[3]),
+        )
         qd = (
             float(q_des_enu_flu_wxyz[0]),
             float(q_des_enu_flu_wxyz[1]),
@@ -75,7 +91,12 @@ class AttitudeController:
                 mw, mz = -mw, -mz
             mw = min(max(mw, -1.0), 1.0)
             mz = min(max(mz, -1.0), 1.0)
-            yaw_part = (math.cos(self._yaw_w * math.acos(mw)), 0.0, 0.0, math.sin(self._yaw_w * math.asin(mz)))
+            yaw_part = (
+                math.cos(self._yaw_w * math.acos(mw)),
+                0.0,
+                0.0,
+                math.sin(self._yaw_w * math.asin(mz)),
+            )
             qd_full = quat_multiply(qd_red, yaw_part)
         ew, ex, ey, ez = quat_multiply(quat_conjugate(q), qd_full)
         k = 2.0 if ew >= 0.0 else -2.0
@@ -83,7 +104,9 @@ class AttitudeController:
         r0 = k * kp[0] * ex
         r1 = k * kp[1] * ey
         r2 = k * kp[2] * ez + yaw_rate_ff_radps
-        return np.array([min(max(r0, -mx[0]), mx[0]), min(max(r1, -mx[1]), mx[1]), min(max(r2, -mx[2]), mx[2])])
+        return np.array(
+            [min(max(r0, -mx[0]), mx[0]), min(max(r1, -mx[1]), mx[1]), min(max(r2, -mx[2]), mx[2])]
+        )
 
 
 def _body_z(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
@@ -108,7 +131,11 @@ class RateController:
         self._prev_rate = None
 
     def torque_flu_nm(
-        self, rate_sp_flu_radps: np.ndarray, rate_flu_radps: np.ndarray, dt_s: float, integrate: bool = True
+        self,
+        rate_sp_flu_radps: np.ndarray,
+        rate_flu_radps: np.ndarray,
+        dt_s: float,
+        integrate: bool = True,
     ) -> np.ndarray:
         w = (float(rate_flu_radps[0]), float(rate_flu_radps[1]), float(rate_flu_radps[2]))
         prev = self._prev_rate
@@ -118,7 +145,9 @@ class RateController:
         for i in range(3):
             err = float(rate_sp_flu_radps[i]) - w[i]
             if integrate:
-                self._integral[i] = min(max(self._integral[i] + self._ki[i] * err * dt_s, -lim), lim)
+                self._integral[i] = min(
+                    max(self._integral[i] + self._ki[i] * err * dt_s, -lim), lim
+                )
             d_rate = 0.0 if prev is None else (w[i] - prev[i]) / dt_s
             acc[i] = self._kp[i] * err + self._integral[i] - self._kd[i] * d_rate
         ix, iy, iz = self._inertia

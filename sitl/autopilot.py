@@ -62,7 +62,9 @@ class AutopilotSettings:
 
 
 class AutopilotCore:
-    def __init__(self, vehicle: Quadrotor, controller: CascadeController, settings: AutopilotSettings) -> None:
+    def __init__(
+        self, vehicle: Quadrotor, controller: CascadeController, settings: AutopilotSettings
+    ) -> None:
         self.vehicle = vehicle
         self.controller = controller
         self.settings = settings
@@ -87,7 +89,10 @@ class AutopilotCore:
     def position_valid(self) -> bool:
         if not self.settings.require_external_vision:
             return True
-        return self._last_ev_s is not None and self._now_s - self._last_ev_s <= self.settings.ev_timeout_s
+        return (
+            self._last_ev_s is not None
+            and self._now_s - self._last_ev_s <= self.settings.ev_timeout_s
+        )
 
     def yaw_enu_rad(self) -> float:
         return quat_to_euler(tuple(self.vehicle.state.q_enu_flu_wxyz))[2]
@@ -151,7 +156,10 @@ class AutopilotCore:
         valid = self.position_valid()
         lost = self.settings.require_external_vision and self._ev_was_valid and not valid
         if lost and self.armed and self.in_air and self.behaviour is not Behaviour.LAND:
-            log.warning("estimator: no external vision for %.0f ms, landing", self.settings.ev_timeout_s * 1e3)
+            log.warning(
+                "estimator: no external vision for %.0f ms, landing",
+                self.settings.ev_timeout_s * 1e3,
+            )
             self.land()
             self._emit("failsafe_land", "external vision lost")
         self._ev_was_valid = valid
@@ -164,7 +172,9 @@ class AutopilotCore:
         target = self._target()
         if self.behaviour is Behaviour.IDLE and not self.in_air:
             # armed on the ground: rotors at idle, waiting for a take-off
-            self.vehicle.set_rotor_commands(np.full(4, 0.05 * self.vehicle.params.max_thrust_per_rotor_n))
+            self.vehicle.set_rotor_commands(
+                np.full(4, 0.05 * self.vehicle.params.max_thrust_per_rotor_n)
+            )
             self.controller.reset()
             if now_s - self._armed_at_s > self.settings.disarm_preflight_s:
                 self.disarm(reason="auto-disarm: no take-off")
@@ -174,7 +184,9 @@ class AutopilotCore:
         self.vehicle.set_rotor_commands(cmd)
 
         if self.behaviour is Behaviour.TAKEOFF and s.pos_enu_m[2] >= self._takeoff_target_z - 0.05:
-            self._hold_pos = np.array([self._hold_pos[0], self._hold_pos[1], self._takeoff_target_z])
+            self._hold_pos = np.array(
+                [self._hold_pos[0], self._hold_pos[1], self._takeoff_target_z]
+            )
             self.behaviour = Behaviour.HOLD
             self._emit("takeoff_complete", "altitude reached")
         if self.behaviour in (Behaviour.LAND, Behaviour.EXTERNAL) and not self.in_air:
@@ -191,11 +203,17 @@ class AutopilotCore:
         nan = math.nan
         if self.behaviour is Behaviour.TAKEOFF:
             dz = self._takeoff_target_z - s.pos_enu_m[2]
-            vz = min(self.settings.takeoff_speed_mps, max(-self.settings.takeoff_speed_mps, 1.5 * dz))
+            vz = min(
+                self.settings.takeoff_speed_mps, max(-self.settings.takeoff_speed_mps, 1.5 * dz)
+            )
             return FlightTarget(pos_enu_m=(hp[0], hp[1], nan), vel_enu_mps=(nan, nan, vz))
         if self.behaviour is Behaviour.LAND:
             height = s.pos_enu_m[2] - self.ground_z_m
-            vz = -self.settings.land_speed_mps if height > 0.3 else -0.5 * self.settings.land_speed_mps
+            vz = (
+                -self.settings.land_speed_mps
+                if height > 0.3
+                else -0.5 * self.settings.land_speed_mps
+            )
             return FlightTarget(pos_enu_m=(hp[0], hp[1], nan), vel_enu_mps=(nan, nan, vz))
         if self.behaviour is Behaviour.EXTERNAL:
             return self.external_target

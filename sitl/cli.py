@@ -41,7 +41,9 @@ def _speed(text: str) -> float | None:
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number or 'max', got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected a positive number or 'max', got {text!r}"
+        ) from None
     if not v > 0:
         raise argparse.ArgumentTypeError(f"expected a positive number or 'max', got {text!r}")
     return v
@@ -56,38 +58,70 @@ def _window(text: str) -> tuple[float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="rhtl sitl", description="Bundled quadrotor SITL: MAVLink on UDP, mocap and camera on zenoh.")
+    p = _Parser(
+        prog="rhtl sitl",
+        description="Bundled quadrotor SITL: MAVLink on UDP, mocap and camera on zenoh.",
+    )
     p.add_argument("mission", help="mission TOML file")
-    p.add_argument("--mavlink", default="udpout:127.0.0.1:14540", help="offboard link (udpout:HOST:PORT or udpin:HOST:PORT)")
+    p.add_argument(
+        "--mavlink",
+        default="udpout:127.0.0.1:14540",
+        help="offboard link (udpout:HOST:PORT or udpin:HOST:PORT)",
+    )
     p.add_argument("--gcs", default="udpout:127.0.0.1:14550", help="ground-station link, or 'none'")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument("--zenoh-listen", default="tcp/127.0.0.1:7447", help="zenoh locator to listen on, or 'none'")
+    p.add_argument(
+        "--zenoh-listen", default="tcp/127.0.0.1:7447", help="zenoh locator to listen on, or 'none'"
+    )
     p.add_argument("--speed", type=_speed, default=1.0, help="real-time factor, or 'max'")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--physics-hz", type=float, default=250.0)
-    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    p.add_argument(
+        "--duration", type=float, default=None, help="stop after this many simulated seconds"
+    )
     p.add_argument(
         "--max-lag-ms",
         type=float,
         default=50.0,
         help="behind schedule by more than this (wall ms), slow down instead of catching up; 'inf': always catch up",
     )
-    p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key: 64 hex digits or a passphrase (SHA-256)")
-    p.add_argument("--require-ev", action="store_true", help="position valid only with external vision (400 ms timeout)")
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        help="MAVLink 2 signing key: 64 hex digits or a passphrase (SHA-256)",
+    )
+    p.add_argument(
+        "--require-ev",
+        action="store_true",
+        help="position valid only with external vision (400 ms timeout)",
+    )
     p.add_argument("--no-camera", action="store_true", help="do not render camera frames")
     p.add_argument("--camera-width", type=int, default=320)
     p.add_argument("--camera-height", type=int, default=240)
-    p.add_argument("--camera-rate", type=float, default=30.0, help="camera frames per simulated second")
+    p.add_argument(
+        "--camera-rate", type=float, default=30.0, help="camera frames per simulated second"
+    )
     p.add_argument("--mocap-rate", type=float, default=120.0)
     p.add_argument("--mocap-noise-m", type=float, default=0.0005)
     p.add_argument("--mocap-att-noise-rad", type=float, default=0.002)
     p.add_argument("--mocap-latency-ms", type=float, default=5.0)
-    p.add_argument("--mavlink-loss-in", type=float, default=0.0, help="drop probability towards the vehicle")
-    p.add_argument("--mavlink-loss-out", type=float, default=0.0, help="drop probability from the vehicle")
+    p.add_argument(
+        "--mavlink-loss-in", type=float, default=0.0, help="drop probability towards the vehicle"
+    )
+    p.add_argument(
+        "--mavlink-loss-out", type=float, default=0.0, help="drop probability from the vehicle"
+    )
     p.add_argument("--mavlink-latency-in-ms", type=float, default=0.0)
     p.add_argument("--mavlink-latency-out-ms", type=float, default=0.0)
     p.add_argument("--mocap-dropout-rate", type=float, default=0.0)
-    p.add_argument("--mocap-dropout", type=_window, action="append", default=[], metavar="T0:T1", help="no mocap in [T0, T1) s (repeatable)")
+    p.add_argument(
+        "--mocap-dropout",
+        type=_window,
+        action="append",
+        default=[],
+        metavar="T0:T1",
+        help="no mocap in [T0, T1) s (repeatable)",
+    )
     p.add_argument("--camera-drop-rate", type=float, default=0.0)
     return p
 
@@ -125,7 +159,9 @@ def main(argv: list[str]) -> int:
             raise ValueError(f"--physics-hz {args.physics_hz}: expected 100..2000")
         require_flight_triggers(mission)
         if args.signing_key is not None and not args.signing_key:
-            raise ValueError("--signing-key: expected a key (64 hex digits or a passphrase), got an empty string")
+            raise ValueError(
+                "--signing-key: expected a key (64 hex digits or a passphrase), got an empty string"
+            )
         make_config(listen=[] if args.zenoh_listen == "none" else [args.zenoh_listen])
     except (MissionError, LinkUrlError, ValueError) as exc:
         print(f"rhtl sitl: {exc}", file=sys.stderr)
@@ -206,11 +242,19 @@ def main(argv: list[str]) -> int:
             worker.join(0.2)
         wall = time.monotonic() - wall0
         if failure:
-            print(f"rhtl sitl: simulation failed at t={sim.t_s:.3f} s: {failure[0]!r}", file=sys.stderr)
+            print(
+                f"rhtl sitl: simulation failed at t={sim.t_s:.3f} s: {failure[0]!r}",
+                file=sys.stderr,
+            )
             queryable.undeclare()
             sim.close()
             return 1
-        log.info("stopped at t=%.2f s sim after %.2f s wall (x%.1f)", sim.t_s, wall, sim.t_s / max(wall, 1e-9))
+        log.info(
+            "stopped at t=%.2f s sim after %.2f s wall (x%.1f)",
+            sim.t_s,
+            wall,
+            sim.t_s / max(wall, 1e-9),
+        )
         queryable.undeclare()
         sim.close()
         return 0

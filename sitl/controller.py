@@ -76,7 +76,10 @@ class CascadeController:
         att = attitude_gains or AttitudeGains()
         self.limits = limits or SpeedLimits()
         self._pos = PositionController(
-            self.position_gains, self.limits.max_xy_mps, self.limits.max_up_mps, self.limits.max_down_mps
+            self.position_gains,
+            self.limits.max_xy_mps,
+            self.limits.max_up_mps,
+            self.limits.max_down_mps,
         )
         self._vel = VelocityController(self.position_gains)
         self._att = AttitudeController(att)
@@ -105,13 +108,19 @@ class CascadeController:
             self._outer_countdown = self.outer_every
             self._outer(state, target, dt_s * self.outer_every, integrate)
         self._outer_countdown -= 1
-        thrust_n = collective_thrust_n(self._f_enu_n, body_z_enu(state.q_enu_flu_wxyz), self.params, self.position_gains)
-        rate_sp = self._att.rate_setpoint_flu_radps(state.q_enu_flu_wxyz, self._q_sp, self._yaw_rate_ff)
+        thrust_n = collective_thrust_n(
+            self._f_enu_n, body_z_enu(state.q_enu_flu_wxyz), self.params, self.position_gains
+        )
+        rate_sp = self._att.rate_setpoint_flu_radps(
+            state.q_enu_flu_wxyz, self._q_sp, self._yaw_rate_ff
+        )
         torque = self._rate.torque_flu_nm(rate_sp, state.rate_flu_radps, dt_s, integrate)
         self.telemetry.thrust_n = thrust_n
         return self._mixer.rotor_thrust_n(thrust_n, torque)
 
-    def _outer(self, state: VehicleState, target: FlightTarget, dt_s: float, integrate: bool) -> None:
+    def _outer(
+        self, state: VehicleState, target: FlightTarget, dt_s: float, integrate: bool
+    ) -> None:
         pos = state.pos_enu_m
         vel_sp = np.zeros(3)
         need_pos = False
@@ -119,7 +128,9 @@ class CascadeController:
             if not math.isnan(target.pos_enu_m[i]):
                 need_pos = True
         vel_from_pos = (
-            self._pos.velocity_setpoint_enu_mps(np.array([0.0 if math.isnan(p) else p for p in target.pos_enu_m]), pos)
+            self._pos.velocity_setpoint_enu_mps(
+                np.array([0.0 if math.isnan(p) else p for p in target.pos_enu_m]), pos
+            )
             if need_pos
             else vel_sp
         )
@@ -130,7 +141,9 @@ class CascadeController:
         lim = self.limits
         vel_sp = limit_velocity_enu_mps(vel_sp, lim.max_xy_mps, lim.max_up_mps, lim.max_down_mps)
         acc_ff = np.array([0.0 if math.isnan(a) else a for a in target.accel_ff_enu_mps2])
-        acc_sp = self._vel.accel_setpoint_enu_mps2(vel_sp, state.vel_enu_mps, dt_s, acc_ff, integrate)
+        acc_sp = self._vel.accel_setpoint_enu_mps2(
+            vel_sp, state.vel_enu_mps, dt_s, acc_ff, integrate
+        )
 
         if not math.isnan(target.yaw_enu_rad):
             yaw_sp = target.yaw_enu_rad
@@ -142,6 +155,8 @@ class CascadeController:
             self._yaw_hold = wrap_pi(self._yaw_hold + target.yaw_rate_radps * dt_s)
             yaw_sp = self._yaw_hold
             self._yaw_rate_ff = target.yaw_rate_radps
-        self._f_enu_n, self._q_sp = thrust_and_attitude(acc_sp, yaw_sp, state.vel_enu_mps, self.params, self.position_gains)
+        self._f_enu_n, self._q_sp = thrust_and_attitude(
+            acc_sp, yaw_sp, state.vel_enu_mps, self.params, self.position_gains
+        )
         t = self.telemetry
         t.vel_sp_enu_mps, t.accel_sp_enu_mps2, t.q_sp_enu_flu_wxyz = vel_sp, acc_sp, self._q_sp

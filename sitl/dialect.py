@@ -65,12 +65,18 @@ def setpoint_to_target(
     mask = int(msg.type_mask)
     nan = math.nan
 
-    def vec(vals: tuple[float, float, float], bits: tuple[int, int, int]) -> tuple[float, float, float]:
+    def vec(
+        vals: tuple[float, float, float], bits: tuple[int, int, int]
+    ) -> tuple[float, float, float]:
         return tuple(nan if mask & b else float(v) for v, b in zip(vals, bits, strict=True))  # type: ignore[return-value]
 
     p = vec((msg.x, msg.y, msg.z), (IGNORE_PX, IGNORE_PY, IGNORE_PZ))
     v = vec((msg.vx, msg.vy, msg.vz), (IGNORE_VX, IGNORE_VY, IGNORE_VZ))
-    a = (nan, nan, nan) if mask & FORCE_SETPOINT else vec((msg.afx, msg.afy, msg.afz), (IGNORE_AX, IGNORE_AY, IGNORE_AZ))
+    a = (
+        (nan, nan, nan)
+        if mask & FORCE_SETPOINT
+        else vec((msg.afx, msg.afy, msg.afz), (IGNORE_AX, IGNORE_AY, IGNORE_AZ))
+    )
     if body:
         yaw_ned = yaw_enu_to_ned(yaw_enu_rad)
         c, s = math.cos(yaw_ned), math.sin(yaw_ned)
@@ -104,7 +110,9 @@ def param_int(value: float, default: int = 0) -> int:
 
 
 def target_has_motion(target: FlightTarget) -> bool:
-    return not all(math.isnan(x) for x in (*target.pos_enu_m, *target.vel_enu_mps, *target.accel_ff_enu_mps2))
+    return not all(
+        math.isnan(x) for x in (*target.pos_enu_m, *target.vel_enu_mps, *target.accel_ff_enu_mps2)
+    )
 
 
 # ----------------------------------------------------------------------------- parameters
@@ -152,14 +160,20 @@ class ParamTable:
         if not p.is_int:
             return float(p.value), mavlink.MAV_PARAM_TYPE_REAL32
         if self.int_bytewise:
-            return struct.unpack("<f", struct.pack("<i", int(p.value)))[0], mavlink.MAV_PARAM_TYPE_INT32
+            return struct.unpack("<f", struct.pack("<i", int(p.value)))[
+                0
+            ], mavlink.MAV_PARAM_TYPE_INT32
         return float(int(p.value)), mavlink.MAV_PARAM_TYPE_INT32
 
     def set_from_wire(self, name: str, raw: float, param_type: int) -> Param | None:
         p = self._params.get(name)
         if p is None:
             return None
-        if p.is_int and self.int_bytewise and param_type in (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32):
+        if (
+            p.is_int
+            and self.int_bytewise
+            and param_type in (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32)
+        ):
             value = float(struct.unpack("<i", struct.pack("<f", raw))[0])
         elif p.is_int:
             value = float(round(raw))
@@ -187,7 +201,9 @@ class AutopilotDialect(Protocol):
 
     def mode_name(self) -> str: ...
 
-    def handle_command(self, command: int, params: tuple[float, ...], now_s: float) -> Result | None:
+    def handle_command(
+        self, command: int, params: tuple[float, ...], now_s: float
+    ) -> Result | None:
         """Handle a flight command; None if this flavour does not know it."""
         ...
 

@@ -30,29 +30,44 @@ class FaultConfig:
     mavlink_in_latency_s: float = 0.0
     mavlink_out_latency_s: float = 0.0
     mocap_dropout_rate: float = 0.0  # probability of losing each motion-capture sample
-    mocap_dropout_windows_s: tuple[tuple[float, float], ...] = ()  # [t0, t1) of sim time with no mocap
+    mocap_dropout_windows_s: tuple[
+        tuple[float, float], ...
+    ] = ()  # [t0, t1) of sim time with no mocap
     camera_drop_rate: float = 0.0  # probability of losing each camera frame
 
     def __post_init__(self) -> None:
-        for name in ("mavlink_in_loss", "mavlink_out_loss", "mocap_dropout_rate", "camera_drop_rate"):
+        for name in (
+            "mavlink_in_loss",
+            "mavlink_out_loss",
+            "mocap_dropout_rate",
+            "camera_drop_rate",
+        ):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"fault {name}: expected a probability in [0, 1], got {v}")
         for name in ("mavlink_in_latency_s", "mavlink_out_latency_s"):
             if getattr(self, name) < 0.0:
-                raise ValueError(f"fault {name}: expected a latency >= 0, got {getattr(self, name)}")
+                raise ValueError(
+                    f"fault {name}: expected a latency >= 0, got {getattr(self, name)}"
+                )
         for w in self.mocap_dropout_windows_s:
             if len(w) != 2 or w[1] < w[0]:
-                raise ValueError(f"fault mocap_dropout_windows_s: expected [t0, t1] with t1 >= t0, got {w}")
+                raise ValueError(
+                    f"fault mocap_dropout_windows_s: expected [t0, t1] with t1 >= t0, got {w}"
+                )
 
     def replace(self, **changes: Any) -> FaultConfig:
         """A copy with ``changes``; unknown names raise ValueError."""
         known = {f.name for f in dataclasses.fields(self)}
         for k in changes:
             if k not in known:
-                raise ValueError(f"unknown fault {k!r} (expected one of: {', '.join(sorted(known))})")
+                raise ValueError(
+                    f"unknown fault {k!r} (expected one of: {', '.join(sorted(known))})"
+                )
         if "mocap_dropout_windows_s" in changes:
-            changes["mocap_dropout_windows_s"] = tuple(tuple(float(x) for x in w) for w in changes["mocap_dropout_windows_s"])
+            changes["mocap_dropout_windows_s"] = tuple(
+                tuple(float(x) for x in w) for w in changes["mocap_dropout_windows_s"]
+            )
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -66,7 +81,12 @@ class FaultInjector:
         self._config = config
         self._rng = rng
         self._lock = threading.Lock()
-        self.counts = {"mavlink_in_dropped": 0, "mavlink_out_dropped": 0, "mocap_dropped": 0, "camera_dropped": 0}
+        self.counts = {
+            "mavlink_in_dropped": 0,
+            "mavlink_out_dropped": 0,
+            "mocap_dropped": 0,
+            "camera_dropped": 0,
+        }
 
     @property
     def config(self) -> FaultConfig:
@@ -88,11 +108,17 @@ class FaultInjector:
         return dropped
 
     def mavlink_latency_s(self, direction: str) -> float:
-        return self._config.mavlink_in_latency_s if direction == "in" else self._config.mavlink_out_latency_s
+        return (
+            self._config.mavlink_in_latency_s
+            if direction == "in"
+            else self._config.mavlink_out_latency_s
+        )
 
     def drop_mocap(self, t_s: float) -> bool:
         c = self._config
-        dropped = any(t0 <= t_s < t1 for t0, t1 in c.mocap_dropout_windows_s) or self._draw(c.mocap_dropout_rate)
+        dropped = any(t0 <= t_s < t1 for t0, t1 in c.mocap_dropout_windows_s) or self._draw(
+            c.mocap_dropout_rate
+        )
         if dropped:
             self.counts["mocap_dropped"] += 1
         return dropped

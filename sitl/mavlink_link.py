@@ -84,7 +84,9 @@ class MavlinkLink:
             self._sock.bind((url.host, url.port))
             self._peer: tuple[str, int] | None = None
         else:
-            self._sock.bind(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+            self._sock.bind(
+                ("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0)
+            )
             self._peer = (socket.gethostbyname(url.host), url.port)
         self._sock.setblocking(False)
         self._poller = select.poll()  # poll(0) is much cheaper than select() or a failing recv
@@ -93,7 +95,10 @@ class MavlinkLink:
         self.mav.robust_parsing = True
         self.signing = signing_key is not None
         if signing_key is not None:
-            hb, radio = mavlink_module.MAVLINK_MSG_ID_HEARTBEAT, mavlink_module.MAVLINK_MSG_ID_RADIO_STATUS
+            hb, radio = (
+                mavlink_module.MAVLINK_MSG_ID_HEARTBEAT,
+                mavlink_module.MAVLINK_MSG_ID_RADIO_STATUS,
+            )
             self.mav.signing.secret_key = signing_key
             self.mav.signing.link_id = link_id
             self.mav.signing.timestamp = int((time.time() - _SIGNING_EPOCH_S) * 1e5)

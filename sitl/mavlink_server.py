@@ -47,7 +47,9 @@ class GeodeticOrigin:
 
     def lat_lon_deg(self, north_m: float, east_m: float) -> tuple[float, float]:
         lat = self.lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
-        lon = self.lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg))))
+        lon = self.lon_deg + math.degrees(
+            east_m / (EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg)))
+        )
         return lat, lon
 
 
@@ -119,7 +121,11 @@ class MavlinkServer:
         for link in self.links:
             for s in self._streams[id(link)].values():
                 if now_s >= s.next_s:
-                    s.next_s = max(s.next_s + s.interval_s, now_s) if s.next_s > 0 else now_s + s.interval_s
+                    s.next_s = (
+                        max(s.next_s + s.interval_s, now_s)
+                        if s.next_s > 0
+                        else now_s + s.interval_s
+                    )
                     if s.name in self._position_messages and not pos_ok:
                         continue
                     link.send(self._builders[s.name]())
@@ -136,7 +142,9 @@ class MavlinkServer:
                     log.exception("error handling %s", msg.get_type())
 
     def statustext(self, text: str, severity: int) -> None:
-        msg = self.m.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"), 0, 0)
+        msg = self.m.MAVLink_statustext_message(
+            severity, text[:50].encode("ascii", "replace"), 0, 0
+        )
         for link in self.links:
             link.send(msg)
 
@@ -159,8 +167,15 @@ class MavlinkServer:
             if msg.target_system in (0, 1):
                 result, text = self.dialect.handle_set_mode(msg.base_mode, msg.custom_mode, now)
                 if text:
-                    self.statustext(text, self.m.MAV_SEVERITY_WARNING if result else self.m.MAV_SEVERITY_INFO)
-        elif t in ("VISION_POSITION_ESTIMATE", "ODOMETRY", "ATT_POS_MOCAP", "VISION_SPEED_ESTIMATE"):
+                    self.statustext(
+                        text, self.m.MAV_SEVERITY_WARNING if result else self.m.MAV_SEVERITY_INFO
+                    )
+        elif t in (
+            "VISION_POSITION_ESTIMATE",
+            "ODOMETRY",
+            "ATT_POS_MOCAP",
+            "VISION_SPEED_ESTIMATE",
+        ):
             if t != "VISION_SPEED_ESTIMATE":
                 self.core.note_external_vision(now)
         elif t == "TIMESYNC":
@@ -170,7 +185,10 @@ class MavlinkServer:
             if self._for_us(msg):  # no mission storage: an empty plan, so GCSs stop asking
                 link.send(
                     self.m.MAVLink_mission_count_message(
-                        msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0)
+                        msg.get_srcSystem(),
+                        msg.get_srcComponent(),
+                        0,
+                        getattr(msg, "mission_type", 0),
                     )
                 )
         elif t == "PARAM_REQUEST_LIST":
@@ -180,47 +198,83 @@ class MavlinkServer:
         elif t == "PARAM_REQUEST_READ":
             if self._for_us(msg):
                 name = _param_id(msg.param_id)
-                p = self.dialect.params.by_index(msg.param_index) if msg.param_index >= 0 else self.dialect.params.get(name)
+                p = (
+                    self.dialect.params.by_index(msg.param_index)
+                    if msg.param_index >= 0
+                    else self.dialect.params.get(name)
+                )
                 if p is not None:
                     link.send(self._param_value(p.name))
         elif t == "PARAM_SET" and self._for_us(msg):
-            p = self.dialect.params.set_from_wire(_param_id(msg.param_id), msg.param_value, msg.param_type)
+            p = self.dialect.params.set_from_wire(
+                _param_id(msg.param_id), msg.param_value, msg.param_type
+            )
             if p is not None:
                 for lk in self.links:
                     lk.send(self._param_value(p.name))
             else:
-                self.statustext(f"Unknown parameter {_param_id(msg.param_id)}", self.m.MAV_SEVERITY_WARNING)
+                self.statustext(
+                    f"Unknown parameter {_param_id(msg.param_id)}", self.m.MAV_SEVERITY_WARNING
+                )
 
     def _param_value(self, name: str) -> Any:
         table = self.dialect.params
         p = table.get(name)
         assert p is not None
         value, ptype = table.encode(p)
-        return self.m.MAVLink_param_value_message(name.encode("ascii"), value, ptype, len(table), table.index(name))
+        return self.m.MAVLink_param_value_message(
+            name.encode("ascii"), value, ptype, len(table), table.index(name)
+        )
 
     def _command(self, link: MavlinkLink, msg: Any) -> None:
         self.commands_received += 1
         if msg.get_type() == "COMMAND_INT":
-            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+            params = (
+                msg.param1,
+                msg.param2,
+                msg.param3,
+                msg.param4,
+                float(msg.x),
+                float(msg.y),
+                msg.z,
+            )
         else:
-            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+            params = (
+                msg.param1,
+                msg.param2,
+                msg.param3,
+                msg.param4,
+                msg.param5,
+                msg.param6,
+                msg.param7,
+            )
         cmd = int(msg.command)
         try:
             result, text = self._generic_command(link, cmd, params)
             if result is None:
                 handled = self.dialect.handle_command(cmd, params, self._now_s)
-                result, text = handled if handled is not None else (self.m.MAV_RESULT_UNSUPPORTED, None)
+                result, text = (
+                    handled if handled is not None else (self.m.MAV_RESULT_UNSUPPORTED, None)
+                )
         except (ValueError, TypeError, OverflowError) as exc:  # malformed parameters
             log.warning("command %d with parameters %s: %s", cmd, params, exc)
             result, text = self.m.MAV_RESULT_DENIED, f"Command {cmd}: bad parameters"
         link.send(
-            self.m.MAVLink_command_ack_message(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+            self.m.MAVLink_command_ack_message(
+                cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
         )
         if text:
-            sev = self.m.MAV_SEVERITY_INFO if result == self.m.MAV_RESULT_ACCEPTED else self.m.MAV_SEVERITY_WARNING
+            sev = (
+                self.m.MAV_SEVERITY_INFO
+                if result == self.m.MAV_RESULT_ACCEPTED
+                else self.m.MAV_SEVERITY_WARNING
+            )
             self.statustext(text, sev)
 
-    def _generic_command(self, link: MavlinkLink, cmd: int, p: tuple[float, ...]) -> tuple[int | None, str | None]:
+    def _generic_command(
+        self, link: MavlinkLink, cmd: int, p: tuple[float, ...]
+    ) -> tuple[int | None, str | None]:
         m = self.m
         if cmd == m.MAV_CMD_REQUEST_MESSAGE:
             name = self._message_name(param_int(p[0], -1))
@@ -268,7 +322,9 @@ class MavlinkServer:
         m = self.m
         base, custom = self.dialect.heartbeat_modes()
         status = m.MAV_STATE_ACTIVE if self.core.armed else m.MAV_STATE_STANDBY
-        return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, self.dialect.mav_autopilot, base, custom, status, 3)
+        return m.MAVLink_heartbeat_message(
+            m.MAV_TYPE_QUADROTOR, self.dialect.mav_autopilot, base, custom, status, 3
+        )
 
     def _sys_status(self) -> Any:
         m = self.m
@@ -291,9 +347,13 @@ class MavlinkServer:
         healthy = present
         if not self.core.position_valid():
             healthy &= ~(
-                m.MAV_SYS_STATUS_SENSOR_GPS | m.MAV_SYS_STATUS_SENSOR_VISION_POSITION | m.MAV_SYS_STATUS_PREARM_CHECK
+                m.MAV_SYS_STATUS_SENSOR_GPS
+                | m.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+                | m.MAV_SYS_STATUS_PREARM_CHECK
             )
-        return m.MAVLink_sys_status_message(present, present, healthy, 250, 16800, -1, 100, 0, 0, 0, 0, 0, 0)
+        return m.MAVLink_sys_status_message(
+            present, present, healthy, 250, 16800, -1, 100, 0, 0, 0, 0, 0, 0
+        )
 
     def _extended_sys_state(self) -> Any:
         m = self.m
@@ -321,7 +381,9 @@ class MavlinkServer:
     def _attitude_quaternion(self) -> Any:
         q = quat_enu_flu_to_ned_frd(tuple(self.core.vehicle.state.q_enu_flu_wxyz))
         p, q_, r = self._rates_frd()
-        return self.m.MAVLink_attitude_quaternion_message(self._time_boot_ms(), *q, p, q_, r, [0.0, 0.0, 0.0, 0.0])
+        return self.m.MAVLink_attitude_quaternion_message(
+            self._time_boot_ms(), *q, p, q_, r, [0.0, 0.0, 0.0, 0.0]
+        )
 
     def _local_position(self) -> Any:
         s = self.core.vehicle.state
@@ -367,7 +429,15 @@ class MavlinkServer:
     def _battery_status(self) -> Any:
         cells = [4200] * 4 + [65535] * 6
         return self.m.MAVLink_battery_status_message(
-            0, self.m.MAV_BATTERY_FUNCTION_ALL, self.m.MAV_BATTERY_TYPE_LIPO, 2500, cells, -1, -1, -1, 100
+            0,
+            self.m.MAV_BATTERY_FUNCTION_ALL,
+            self.m.MAV_BATTERY_TYPE_LIPO,
+            2500,
+            cells,
+            -1,
+            -1,
+            -1,
+            100,
         )
 
     def _autopilot_version(self) -> Any:
@@ -393,4 +463,3 @@ def _param_id(raw: Any) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return str(raw).split("\x00", 1)[0]
-

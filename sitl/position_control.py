@@ -42,18 +42,24 @@ class PositionGains:
 class PositionController:
     """Position error → velocity set point, with speed limits."""
 
-    def __init__(self, gains: PositionGains, max_xy_mps: float, max_up_mps: float, max_down_mps: float):
+    def __init__(
+        self, gains: PositionGains, max_xy_mps: float, max_up_mps: float, max_down_mps: float
+    ):
         self._kp = np.array(gains.pos_p_per_s)
         self.max_xy_mps = max_xy_mps
         self.max_up_mps = max_up_mps
         self.max_down_mps = max_down_mps
 
-    def velocity_setpoint_enu_mps(self, pos_sp_enu_m: np.ndarray, pos_enu_m: np.ndarray) -> np.ndarray:
+    def velocity_setpoint_enu_mps(
+        self, pos_sp_enu_m: np.ndarray, pos_enu_m: np.ndarray
+    ) -> np.ndarray:
         v = self._kp * (pos_sp_enu_m - pos_enu_m)
         return limit_velocity_enu_mps(v, self.max_xy_mps, self.max_up_mps, self.max_down_mps)
 
 
-def limit_velocity_enu_mps(v: np.ndarray, max_xy: float, max_up: float, max_down: float) -> np.ndarray:
+def limit_velocity_enu_mps(
+    v: np.ndarray, max_xy: float, max_up: float, max_down: float
+) -> np.ndarray:
     out = np.array(v, dtype=float)
     xy = math.hypot(out[0], out[1])
     if xy > max_xy > 0:
@@ -91,7 +97,9 @@ class VelocityController:
             saturated = np.abs(limited - acc) > 1e-9
             # conditional integration: only near the set point (the dynamics are inverted
             # exactly, so the integral is for small model errors, not for transients)
-            hold = (saturated & (np.sign(err) == np.sign(acc))) | (np.abs(err) > self._g.vel_i_band_mps)
+            hold = (saturated & (np.sign(err) == np.sign(acc))) | (
+                np.abs(err) > self._g.vel_i_band_mps
+            )
             grow = np.where(hold, 0.0, self._ki * err * dt_s)
             lim = self._g.vel_i_limit_mps2
             self._integral = np.clip(self._integral + grow, -lim, lim)
@@ -136,8 +144,13 @@ def thrust_and_attitude(
     return f, np.array(matrix_to_quat(r_des))
 
 
-def collective_thrust_n(f_enu_n: np.ndarray, body_z_enu: np.ndarray, params: VehicleParams, gains: PositionGains) -> float:
+def collective_thrust_n(
+    f_enu_n: np.ndarray, body_z_enu: np.ndarray, params: VehicleParams, gains: PositionGains
+) -> float:
     """The thrust along the current body z axis whose vertical component is the desired
     one (height is kept while the attitude catches up), within the motor range."""
     thrust_n = float(f_enu_n[2]) / max(float(body_z_enu[2]), 0.5)
-    return min(max(thrust_n, gains.min_thrust_fraction * params.max_total_thrust_n), params.max_total_thrust_n)
+    return min(
+        max(thrust_n, gains.min_thrust_fraction * params.max_total_thrust_n),
+        params.max_total_thrust_n,
+    )

@@ -34,7 +34,15 @@ from sitl.dialect import LocalFrame, Param, ParamTable, Result, param_int, setpo
 
 log = logging.getLogger(__name__)
 
-MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
+MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (
+    1,
+    2,
+    3,
+    4,
+    5,
+    6,
+    7,
+)
 SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
 
 
@@ -71,14 +79,46 @@ class Px4Dialect:
         self.params = ParamTable(
             [
                 Param("COM_OF_LOSS_T", 1.0, minimum=0.0, maximum=60.0),
-                Param("MIS_TAKEOFF_ALT", st.takeoff_alt_m, minimum=0.0, maximum=100.0, on_set=self._set_tko_alt),
-                Param("MPC_TKO_SPEED", st.takeoff_speed_mps, minimum=0.1, maximum=5.0, on_set=self._set_tko_speed),
-                Param("MPC_LAND_SPEED", st.land_speed_mps, minimum=0.1, maximum=3.0, on_set=self._set_land_speed),
-                Param("COM_DISARM_LAND", st.disarm_after_land_s, minimum=-1.0, maximum=20.0, on_set=self._set_disarm_land),
-                Param("COM_DISARM_PRFLT", st.disarm_preflight_s, minimum=-1.0, maximum=60.0, on_set=self._set_disarm_prflt),
+                Param(
+                    "MIS_TAKEOFF_ALT",
+                    st.takeoff_alt_m,
+                    minimum=0.0,
+                    maximum=100.0,
+                    on_set=self._set_tko_alt,
+                ),
+                Param(
+                    "MPC_TKO_SPEED",
+                    st.takeoff_speed_mps,
+                    minimum=0.1,
+                    maximum=5.0,
+                    on_set=self._set_tko_speed,
+                ),
+                Param(
+                    "MPC_LAND_SPEED",
+                    st.land_speed_mps,
+                    minimum=0.1,
+                    maximum=3.0,
+                    on_set=self._set_land_speed,
+                ),
+                Param(
+                    "COM_DISARM_LAND",
+                    st.disarm_after_land_s,
+                    minimum=-1.0,
+                    maximum=20.0,
+                    on_set=self._set_disarm_land,
+                ),
+                Param(
+                    "COM_DISARM_PRFLT",
+                    st.disarm_preflight_s,
+                    minimum=-1.0,
+                    maximum=60.0,
+                    on_set=self._set_disarm_prflt,
+                ),
                 Param("EKF2_EV_CTRL", 15.0 if st.require_external_vision else 0.0, is_int=True),
                 Param("MAV_SYS_ID", 1.0, is_int=True, minimum=1, maximum=255),
-                Param("MPC_XY_VEL_MAX", core.controller.limits.max_xy_mps, minimum=0.0, maximum=20.0),
+                Param(
+                    "MPC_XY_VEL_MAX", core.controller.limits.max_xy_mps, minimum=0.0, maximum=20.0
+                ),
             ],
             int_bytewise=True,
         )
@@ -116,17 +156,26 @@ class Px4Dialect:
         return MODE_NAMES.get(self.mode, f"main {self.mode[0]} sub {self.mode[1]}")
 
     def _offboard_alive(self, now_s: float) -> bool:
-        return self.last_setpoint_s is not None and now_s - self.last_setpoint_s <= self.params.value("COM_OF_LOSS_T")
+        return (
+            self.last_setpoint_s is not None
+            and now_s - self.last_setpoint_s <= self.params.value("COM_OF_LOSS_T")
+        )
 
     def _enter(self, mode: tuple[int, int], now_s: float) -> Result:
         core = self.core
         if mode not in MODE_NAMES:
             return mavlink.MAV_RESULT_UNSUPPORTED, f"Mode main {mode[0]} sub {mode[1]} not emulated"
         if not core.position_valid():
-            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Mode change denied: no position estimate"
+            return (
+                mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                "Mode change denied: no position estimate",
+            )
         if mode == (MAIN_OFFBOARD, 0):
             if not self._offboard_alive(now_s):
-                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Switching to Offboard denied: no offboard signal"
+                return (
+                    mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                    "Switching to Offboard denied: no offboard signal",
+                )
             core.follow_external()
         elif mode == (MAIN_AUTO, SUB_TAKEOFF):
             if not core.armed:
@@ -167,10 +216,20 @@ class Px4Dialect:
             if core.in_air:
                 return mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: already flying"
             if not core.position_valid():
-                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: no position estimate"
-            height = self.params.value("MIS_TAKEOFF_ALT") if math.isnan(p[6]) else p[6] - self.home_alt_amsl_m
+                return (
+                    mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                    "Takeoff denied: no position estimate",
+                )
+            height = (
+                self.params.value("MIS_TAKEOFF_ALT")
+                if math.isnan(p[6])
+                else p[6] - self.home_alt_amsl_m
+            )
             if height < 0.2:
-                return mavlink.MAV_RESULT_DENIED, f"Takeoff denied: altitude {p[6]:.1f} m AMSL is below home + 0.2 m"
+                return (
+                    mavlink.MAV_RESULT_DENIED,
+                    f"Takeoff denied: altitude {p[6]:.1f} m AMSL is below home + 0.2 m",
+                )
             core.takeoff(height)
             self.mode = (MAIN_AUTO, SUB_TAKEOFF)
             return mavlink.MAV_RESULT_ACCEPTED, None
@@ -179,7 +238,9 @@ class Px4Dialect:
             self.mode = (MAIN_AUTO, SUB_LAND)
             return mavlink.MAV_RESULT_ACCEPTED, None
         if command == mavlink.MAV_CMD_DO_SET_MODE:
-            return self.handle_set_mode(param_int(p[0]), custom_mode(param_int(p[1]) & 0xFF, param_int(p[2]) & 0xFF), now_s)
+            return self.handle_set_mode(
+                param_int(p[0]), custom_mode(param_int(p[1]) & 0xFF, param_int(p[2]) & 0xFF), now_s
+            )
         if command == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
             return self._enter((MAIN_AUTO, SUB_LOITER), now_s)
         return None
@@ -206,7 +267,9 @@ class Px4Dialect:
             self.mode = (MAIN_AUTO, SUB_LOITER)
             self.core.hold()
             self._pending_text.append("Failsafe: offboard signal lost, holding")
-            log.warning("px4: offboard loss after %.1f s, holding", self.params.value("COM_OF_LOSS_T"))
+            log.warning(
+                "px4: offboard loss after %.1f s, holding", self.params.value("COM_OF_LOSS_T")
+            )
         if self.core.behaviour is Behaviour.HOLD and self.mode == (MAIN_AUTO, SUB_TAKEOFF):
             self.mode = (MAIN_AUTO, SUB_LOITER)
         out, self._pending_text = self._pending_text, []

@@ -73,7 +73,9 @@ class SitlHandle:
     def alive(self) -> bool:
         return self.process.poll() is None
 
-    def control(self, request: dict[str, Any], session: Any = None, timeout_s: float = 5.0) -> dict[str, Any]:
+    def control(
+        self, request: dict[str, Any], session: Any = None, timeout_s: float = 5.0
+    ) -> dict[str, Any]:
         """Send a JSON request to the SITL's control queryable (``{"op": "truth"}``,
         ``{"op": "faults", "set": {...}}``, ``{"op": "stats"}``) and return its answer.
         Opens a short-lived zenoh session unless one is given."""
@@ -87,13 +89,17 @@ class SitlHandle:
             # retry until the peers have met (the first get may race the connection)
             t0 = time.monotonic()
             while True:
-                replies = list(sess.get(keys.sim_control(), payload=json.dumps(request).encode(), timeout=2.0))
+                replies = list(
+                    sess.get(keys.sim_control(), payload=json.dumps(request).encode(), timeout=2.0)
+                )
                 for r in replies:
                     if r.ok is not None:
                         return json.loads(r.ok.payload.to_bytes())
                     raise RuntimeError(f"SITL control error: {r.err.payload.to_bytes().decode()}")
                 if time.monotonic() - t0 > deadline_s:
-                    raise TimeoutError(f"no answer from the SITL control queryable at {self.zenoh_endpoint}")
+                    raise TimeoutError(
+                        f"no answer from the SITL control queryable at {self.zenoh_endpoint}"
+                    )
         finally:
             if own:
                 sess.close()
@@ -167,7 +173,9 @@ def start_sitl(
     if not camera:
         cmd.append("--no-camera")
     cmd.extend(extra_args)
-    stderr_file = tempfile.NamedTemporaryFile("w+", prefix="rhtl-sitl-", suffix=".log", delete=False)  # noqa: SIM115
+    stderr_file = tempfile.NamedTemporaryFile(  # noqa: SIM115
+        "w+", prefix="rhtl-sitl-", suffix=".log", delete=False
+    )
     proc = subprocess.Popen(
         cmd,
         stdin=subprocess.DEVNULL,
@@ -177,7 +185,9 @@ def start_sitl(
         start_new_session=True,
         env={**os.environ, **(env or {})},
     )
-    handle = SitlHandle(proc, {}, mav_port, zenoh_port, gcs_port, Path(stderr_file.name), stderr_file)
+    handle = SitlHandle(
+        proc, {}, mav_port, zenoh_port, gcs_port, Path(stderr_file.name), stderr_file
+    )
     lines: queue.Queue[str | None] = queue.Queue()
 
     def reader() -> None:
@@ -195,7 +205,9 @@ def start_sitl(
         line = lines.get(timeout=timeout_s)
     except queue.Empty:
         handle.stop()
-        raise SitlStartError(f"SITL not ready within {timeout_s:.0f} s: {handle.stderr_text()[-2000:]}") from None
+        raise SitlStartError(
+            f"SITL not ready within {timeout_s:.0f} s: {handle.stderr_text()[-2000:]}"
+        ) from None
     if line is None:
         handle.stop()
         raise SitlStartError(f"SITL exited with {proc.returncode}: {handle.stderr_text()[-2000:]}")

@@ -134,7 +134,9 @@ class Quadrotor:
 
     def set_rotor_commands(self, thrust_n: np.ndarray) -> None:
         """Commanded thrust per rotor [N], clamped to the motor range."""
-        self._cmd_n = np.clip(np.asarray(thrust_n, dtype=float), 0.0, self.params.max_thrust_per_rotor_n)
+        self._cmd_n = np.clip(
+            np.asarray(thrust_n, dtype=float), 0.0, self.params.max_thrust_per_rotor_n
+        )
 
     def step(self, dt_s: float) -> None:
         p = self.params

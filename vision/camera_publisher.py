@@ -81,23 +81,33 @@ def open_capture(source: str) -> Any:
     return cap
 
 
-def frame_message(image_bgr: np.ndarray, t_s: float, seq: int, settings: CameraSettings) -> CameraFrame:
+def frame_message(
+    image_bgr: np.ndarray, t_s: float, seq: int, settings: CameraSettings
+) -> CameraFrame:
     """The wire message of one captured image (resized to ``settings.size`` if given)."""
     if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
-        raise CameraError(f"camera delivered an image of shape {image_bgr.shape}, expected (h, w, 3)")
+        raise CameraError(
+            f"camera delivered an image of shape {image_bgr.shape}, expected (h, w, 3)"
+        )
     if settings.size is not None and (image_bgr.shape[1], image_bgr.shape[0]) != settings.size:
         image_bgr = cv2.resize(image_bgr, settings.size, interpolation=cv2.INTER_AREA)
     h, w = image_bgr.shape[:2]
     fx, fy, cx, cy = settings.intrinsics
-    return CameraFrame(t_s=t_s, seq=seq, intrinsics=CameraIntrinsics(w, h, fx, fy, cx, cy), image_bgr=image_bgr)
+    return CameraFrame(
+        t_s=t_s, seq=seq, intrinsics=CameraIntrinsics(w, h, fx, fy, cx, cy), image_bgr=image_bgr
+    )
 
 
-def publish_frames(session: Any, capture: Any, settings: CameraSettings, clock: Clock, stop: threading.Event) -> int:
+def publish_frames(
+    session: Any, capture: Any, settings: CameraSettings, clock: Clock, stop: threading.Event
+) -> int:
     """Read and publish until ``stop``, the end of the source or ``max_frames``; returns the
     number of frames published."""
     import zenoh
 
-    pub = session.declare_publisher(keys.camera_frame(settings.vehicle), congestion_control=zenoh.CongestionControl.DROP)
+    pub = session.declare_publisher(
+        keys.camera_frame(settings.vehicle), congestion_control=zenoh.CongestionControl.DROP
+    )
     period = 1.0 / settings.rate_hz
     next_t = clock.now_s()
     seq = 0
@@ -119,9 +129,17 @@ def publish_frames(session: Any, capture: Any, settings: CameraSettings, clock: 
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="rhtl camera", description="Publish a real downward camera on zenoh.")
-    p.add_argument("--source", default="0", help="device index, /dev/videoN, video file, URL or GStreamer pipeline")
-    p.add_argument("--intrinsics", required=True, help="fx,fy,cx,cy in pixels of the published image")
+    p = argparse.ArgumentParser(
+        prog="rhtl camera", description="Publish a real downward camera on zenoh."
+    )
+    p.add_argument(
+        "--source",
+        default="0",
+        help="device index, /dev/videoN, video file, URL or GStreamer pipeline",
+    )
+    p.add_argument(
+        "--intrinsics", required=True, help="fx,fy,cx,cy in pixels of the published image"
+    )
     p.add_argument("--size", help="resize to WIDTHxHEIGHT before publishing (e.g. 320x240)")
     p.add_argument("--rate", type=float, default=30.0, help="at most this many frames a second")
     p.add_argument("--vehicle", default=keys.DEFAULT_VEHICLE)
@@ -165,7 +183,9 @@ def main(argv: Sequence[str]) -> int:
         signal.signal(sig, lambda *_: stop.set())
     session = open_session(listen=args.zenoh_listen, connect=args.zenoh_connect)
     try:
-        print(f"rhtl camera: {settings.source} -> {keys.camera_frame(settings.vehicle)}", flush=True)
+        print(
+            f"rhtl camera: {settings.source} -> {keys.camera_frame(settings.vehicle)}", flush=True
+        )
         n = publish_frames(session, capture, settings, EpochClock(), stop)
     except CameraError as exc:
         print(f"rhtl camera: {exc}", file=sys.stderr)

@@ -193,11 +193,23 @@ class Vwaa(Unfolding):
 
 
 def _prune_moves(moves: list[Move]) -> list[Move]:
-    uniq = sorted(set(moves), key=lambda m: (cube_size(m.cube) + len(m.targets), not m.marked, sorted(m.cube.pos), sorted(m.cube.neg), sorted(map(str, m.targets))))
+    uniq = sorted(
+        set(moves),
+        key=lambda m: (
+            cube_size(m.cube) + len(m.targets),
+            not m.marked,
+            sorted(m.cube.pos),
+            sorted(m.cube.neg),
+            sorted(map(str, m.targets)),
+        ),
+    )
     if len(uniq) == 1:
         return uniq
     kept: list[Move] = []
     for m in uniq:
-        if not any(k.targets <= m.targets and m.cube.implies(k.cube) and (k.marked or not m.marked) for k in kept):
+        if not any(
+            k.targets <= m.targets and m.cube.implies(k.cube) and (k.marked or not m.marked)
+            for k in kept
+        ):
             kept.append(m)
     return kept

@@ -40,7 +40,9 @@ class _Builder:
         self.vwaa = vwaa
         self.acc = vwaa.acceptance
         self.n = len(self.acc)
-        self._products: dict[tuple[Config, frozenset[Formula], frozenset[Formula]], list[tuple[Cube, Config]]] = {}
+        self._products: dict[
+            tuple[Config, frozenset[Formula], frozenset[Formula]], list[tuple[Cube, Config]]
+        ] = {}
         self._spawnable: dict[Config, frozenset[Formula]] = {}
 
     def spawnable(self, q: Config) -> frozenset[Formula]:
@@ -51,7 +53,9 @@ class _Builder:
             self._spawnable[q] = hit
         return hit
 
-    def product(self, q: Config, must_mark: frozenset[Formula], forbidden: frozenset[Formula]) -> list[tuple[Cube, Config]]:
+    def product(
+        self, q: Config, must_mark: frozenset[Formula], forbidden: frozenset[Formula]
+    ) -> list[tuple[Cube, Config]]:
         """The pruned product of the moves of ``q``'s states, states in ``must_mark``
         taking marked moves only and no target in ``forbidden`` (memoised: BA states at
         different levels share their configuration)."""
@@ -94,7 +98,15 @@ class _Builder:
             if not partial:
                 break  # more requirements cannot give more edges
             results.extend((c, t, j) for c, t in partial)
-        results.sort(key=lambda e: (cube_size(e[0]) + len(e[1]), -e[2], sorted(e[0].pos), sorted(e[0].neg), sorted(map(str, e[1]))))
+        results.sort(
+            key=lambda e: (
+                cube_size(e[0]) + len(e[1]),
+                -e[2],
+                sorted(e[0].pos),
+                sorted(e[0].neg),
+                sorted(map(str, e[1])),
+            )
+        )
         kept: list[tuple[Cube, Config, int]] = []
         for c, t, j in results:
             if not any(kj >= j and kt <= t and c.implies(kc) for kc, kt, kj in kept):

@@ -174,7 +174,11 @@ class _Diagrams:
         elif isinstance(f, Next):
             out = self.leaf(frozenset(bar(f.arg)))
         elif isinstance(f, Until):
-            out = self.apply(False, self.of(f.right), self.apply(True, self.of(f.left), self.leaf(frozenset([frozenset([f])]))))
+            out = self.apply(
+                False,
+                self.of(f.right),
+                self.apply(True, self.of(f.left), self.leaf(frozenset([frozenset([f])]))),
+            )
         elif isinstance(f, Eventually):
             out = self.apply(False, self.of(f.arg), self.leaf(frozenset([frozenset([f])])))
         else:
@@ -200,7 +204,11 @@ class _Diagrams:
         if self.var[k] == self.leaf_var:
             out = self.leaf(("block", label[k]))
         else:
-            out = self.node(self.var[k], self.relabel(self.low[k], label, memo), self.relabel(self.high[k], label, memo))
+            out = self.node(
+                self.var[k],
+                self.relabel(self.low[k], label, memo),
+                self.relabel(self.high[k], label, memo),
+            )
         memo[k] = out
         return out
 
@@ -240,7 +248,9 @@ class _Diagrams:
                 stack.append(self.low[n])
         return list(out)
 
-    def cubes(self, k: int, memo: dict[int, dict[int, frozenset[frozenset[str]]]]) -> dict[int, frozenset[frozenset[str]]]:
+    def cubes(
+        self, k: int, memo: dict[int, dict[int, frozenset[frozenset[str]]]]
+    ) -> dict[int, frozenset[frozenset[str]]]:
         """For each leaf below ``k``, pairwise disjoint cubes (sets of literals ``p`` /
         ``!p``) covering exactly the letters that lead there; a cube shared by both
         branches of a node drops that node's literal."""
@@ -261,7 +271,9 @@ class _Diagrams:
                     out[leaf] = frozenset([c | neg_p for c in lo])
                 else:
                     both = lo & hi
-                    out[leaf] = both.union([c | neg_p for c in lo - both], [c | pos_p for c in hi - both])
+                    out[leaf] = both.union(
+                        [c | neg_p for c in lo - both], [c | pos_p for c in hi - both]
+                    )
             for leaf, hi in high.items():
                 if leaf not in low:
                     out[leaf] = frozenset([c | pos_p for c in hi])
@@ -270,7 +282,10 @@ class _Diagrams:
 
 
 def _cube(literals: frozenset[str]) -> Cube:
-    return Cube(frozenset(x for x in literals if x[0] != "!"), frozenset(x[1:] for x in literals if x[0] == "!"))
+    return Cube(
+        frozenset(x for x in literals if x[0] != "!"),
+        frozenset(x[1:] for x in literals if x[0] == "!"),
+    )
 
 
 def build_dfa(formula: Formula, props: tuple[str, ...]) -> Dfa:
@@ -310,7 +325,9 @@ def build_dfa(formula: Formula, props: tuple[str, ...]) -> Dfa:
             else:
                 local[n] = table.setdefault((dd.var[n], lo, hi), len(table))
         ids: dict[tuple[int, int], int] = {}
-        new_block = [ids.setdefault((block[i], local[diagrams[i]]), len(ids)) for i in range(len(residuals))]
+        new_block = [
+            ids.setdefault((block[i], local[diagrams[i]]), len(ids)) for i in range(len(residuals))
+        ]
         if len(ids) == count:
             break
         block, count = new_block, len(ids)
@@ -346,7 +363,9 @@ def build_dfa(formula: Formula, props: tuple[str, ...]) -> Dfa:
         for leaf, tb in sorted(targets, key=lambda x: int(name[x[1]][1:])):
             lits = by_leaf[leaf]
             cubes = [cube_of.get(c) or cube_of.setdefault(c, _cube(c)) for c in lits]
-            edges.append(Edge(name[b], Guard(tuple(cubes)) if len(cubes) == 1 else Guard.of(cubes), name[tb]))
+            edges.append(
+                Edge(name[b], Guard(tuple(cubes)) if len(cubes) == 1 else Guard.of(cubes), name[tb])
+            )
     return Dfa(
         props=props,
         states=tuple(name[b] for b in queue),

@@ -164,12 +164,16 @@ def _limit_memory(limit_bytes: int) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (limit_bytes, limit_bytes))
 
 
-def run_external(translator: str, formula: str | Formula, timeout_s: float = 10.0, memory_mb: int = 1024) -> Buchi:
+def run_external(
+    translator: str, formula: str | Formula, timeout_s: float = 10.0, memory_mb: int = 1024
+) -> Buchi:
     """Translate with the external ``spin`` or ``ltl2ba`` binary (must be on PATH), within
     ``timeout_s`` seconds and ``memory_mb`` MiB of address space (spin can exhaust the
     machine's memory on until chains)."""
     if translator not in TRANSLATORS:
-        raise ExternalTranslatorError(f"unknown translator {translator!r} (expected one of {', '.join(TRANSLATORS)})")
+        raise ExternalTranslatorError(
+            f"unknown translator {translator!r} (expected one of {', '.join(TRANSLATORS)})"
+        )
     exe = shutil.which(translator)
     if exe is None:
         raise ExternalTranslatorError(f"{translator} is not on PATH")
@@ -177,12 +181,18 @@ def run_external(translator: str, formula: str | Formula, timeout_s: float = 10.
     try:
         with tempfile.TemporaryDirectory(prefix="rhtl-ltl-") as scratch:  # spin may write files
             proc = subprocess.run(
-                [exe, "-f", str(f)], capture_output=True, text=True, timeout=timeout_s,
-                check=False, cwd=scratch,
+                [exe, "-f", str(f)],
+                capture_output=True,
+                text=True,
+                timeout=timeout_s,
+                check=False,
+                cwd=scratch,
                 preexec_fn=lambda: _limit_memory(memory_mb * 1024 * 1024),
             )
     except subprocess.TimeoutExpired:
-        raise ExternalTranslatorError(f"{translator} timed out after {timeout_s:g} s on {f}") from None
+        raise ExternalTranslatorError(
+            f"{translator} timed out after {timeout_s:g} s on {f}"
+        ) from None
     out = proc.stdout
     if proc.returncode != 0 or "never" not in out or "}" not in out:
         msg = [ln for ln in (out + proc.stderr).strip().splitlines() if ln.strip()]

@@ -21,7 +21,9 @@ from ground_station.automata import Buchi
 from ground_station.graph_search import cyclic_components, explore
 
 
-def buchi_accepts_lasso(buchi: Buchi, prefix: Sequence[AbstractSet[str]], loop: Sequence[AbstractSet[str]]) -> bool:
+def buchi_accepts_lasso(
+    buchi: Buchi, prefix: Sequence[AbstractSet[str]], loop: Sequence[AbstractSet[str]]
+) -> bool:
     """True iff ``buchi`` accepts the infinite word ``prefix · loop^ω``."""
     if not loop:
         raise ValueError("the loop of a lasso must not be empty")
@@ -35,8 +37,7 @@ def buchi_accepts_lasso(buchi: Buchi, prefix: Sequence[AbstractSet[str]], loop: 
 
     succ = explore([(s, 0) for s in buchi.initial], step)
     return any(
-        any(s in buchi.accepting for s, _ in comp)
-        for comp in cyclic_components(succ.keys(), succ)
+        any(s in buchi.accepting for s, _ in comp) for comp in cyclic_components(succ.keys(), succ)
     )
 
 

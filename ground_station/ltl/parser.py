@@ -117,10 +117,14 @@ def _fail_at(text: str, i: int) -> None:
     if ch.isdigit():
         m2 = re.compile(r"[0-9A-Za-z_]+").match(text, i)
         word = m2.group(0) if m2 else ch
-        raise LtlSyntaxError(f"proposition {word!r} must start with a lower-case letter or '_'", text, i + 1)
+        raise LtlSyntaxError(
+            f"proposition {word!r} must start with a lower-case letter or '_'", text, i + 1
+        )
     if ch in "&|-<[=":
         raise LtlSyntaxError(
-            f"unknown operator starting with {ch!r} (expected one of && || -> <-> [] <>)", text, i + 1
+            f"unknown operator starting with {ch!r} (expected one of && || -> <-> [] <>)",
+            text,
+            i + 1,
         )
     raise LtlSyntaxError(f"unexpected character {ch!r}", text, i + 1)
 
@@ -252,7 +256,10 @@ class _Parser:
             raise self.fail("unbalanced ')' or missing operand before it", tok)
         if tok.kind == "end":
             raise self.fail("formula ends where an operand was expected", tok)
-        raise self.fail(f"expected a proposition, 'true', 'false', '(' or a unary operator, found {_describe(tok)}", tok)
+        raise self.fail(
+            f"expected a proposition, 'true', 'false', '(' or a unary operator, found {_describe(tok)}",
+            tok,
+        )
 
 
 def parse(text: str) -> Formula:

@@ -35,7 +35,9 @@ def random_formula(
     return f"({left}) {op} ({right})"
 
 
-def random_cosafe_formula(rng: random.Random, depth: int, props: Sequence[str] = ("a", "b", "c")) -> str:
+def random_cosafe_formula(
+    rng: random.Random, depth: int, props: Sequence[str] = ("a", "b", "c")
+) -> str:
     return random_formula(rng, depth, props, COSAFE_OPERATORS)
 
 
@@ -46,12 +48,17 @@ def _random_literal(rng: random.Random, props: Sequence[str], constants: bool = 
     return f"!{p}" if rng.random() < 0.3 else p
 
 
-def random_word(rng: random.Random, length: int, props: Sequence[str] = ("a", "b", "c")) -> list[set[str]]:
+def random_word(
+    rng: random.Random, length: int, props: Sequence[str] = ("a", "b", "c")
+) -> list[set[str]]:
     return [{p for p in props if rng.random() < 0.5} for _ in range(length)]
 
 
 def random_lasso(
-    rng: random.Random, props: Sequence[str] = ("a", "b", "c"), max_prefix: int = 3, max_loop: int = 4
+    rng: random.Random,
+    props: Sequence[str] = ("a", "b", "c"),
+    max_prefix: int = 3,
+    max_loop: int = 4,
 ) -> tuple[list[set[str]], list[set[str]]]:
     """A random ultimately periodic word ``(prefix, loop)`` with a non-empty loop."""
     return (

@@ -115,7 +115,9 @@ def simplified(graph: Graph, accepting: set[int], initial: int) -> Reduced:
         reached: set[int] = reachable([initial], graph)
         keep = _useful_states(graph, accepting) & reached
         keep.add(initial)
-        graph = {v: {w: cs for w, cs in es.items() if w in keep} for v, es in graph.items() if v in keep}
+        graph = {
+            v: {w: cs for w, cs in es.items() if w in keep} for v, es in graph.items() if v in keep
+        }
         accepting = accepting & keep
         graph, accepting, initial = _quotient_bisimilar(graph, accepting, initial)
         if (len(graph), sum(len(es) for es in graph.values())) == size:
@@ -131,7 +133,9 @@ def _direct_simulation(graph: Graph, accepting: set[int]) -> set[tuple[int, int]
     every cube of every edge of q is implied by a cube of an edge of r whose target
     simulates q's target (a conservative, cube-wise check: still a simulation)."""
     states = sorted(graph)
-    rel = {(q, r) for q in states for r in states if q != r and (q not in accepting or r in accepting)}
+    rel = {
+        (q, r) for q in states for r in states if q != r and (q not in accepting or r in accepting)
+    }
     changed = True
     while changed:
         changed = False
@@ -170,11 +174,15 @@ def simulation_reduced(graph: Graph, accepting: set[int], initial: int) -> Reduc
         out: dict[int, list[Cube]] = {}
         for w, cubes in es.items():
             kept = [
-                c for c in cubes
-                if not any((w, w2) in rel and (w2, w) not in rel and any(c.implies(c2) for c2 in cs2) for w2, cs2 in es.items() if w2 != w)
+                c
+                for c in cubes
+                if not any(
+                    (w, w2) in rel and (w2, w) not in rel and any(c.implies(c2) for c2 in cs2)
+                    for w2, cs2 in es.items()
+                    if w2 != w
+                )
             ]
             if kept:
                 out[w] = kept
         pruned[v] = out
     return pruned, accepting, initial
-

@@ -148,7 +148,9 @@ def holds_on_finite_cosafe(formula: str | Formula, word: Word) -> bool:
         elif isinstance(g, Next):
             a = ev(g.arg, neg)
             out = [a[min(i + 1, n)] for i in range(n + 1)]
-        elif (isinstance(g, Until | Eventually) and not neg) or (isinstance(g, Release | Globally) and neg):
+        elif (isinstance(g, Until | Eventually) and not neg) or (
+            isinstance(g, Release | Globally) and neg
+        ):
             if isinstance(g, Eventually | Globally):
                 a, b = [True] * (n + 1), ev(g.arg, neg)
             else:
@@ -158,8 +160,10 @@ def holds_on_finite_cosafe(formula: str | Formula, word: Word) -> bool:
             for i in reversed(range(n)):
                 out[i] = b[i] or (a[i] and out[i + 1])
         else:
-            raise ValueError(f"not syntactically co-safe: {g} occurs {'negated ' if neg else ''}"
-                             "(no [] or V/R after pushing negations inward)")
+            raise ValueError(
+                f"not syntactically co-safe: {g} occurs {'negated ' if neg else ''}"
+                "(no [] or V/R after pushing negations inward)"
+            )
         memo[key] = out
         return out
 

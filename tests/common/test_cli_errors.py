@@ -32,7 +32,11 @@ appear = { at_step = 4 }
 
 def rhtl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "rhtl.cli", *args], capture_output=True, text=True, timeout=timeout_s, cwd=ROOT
+        [sys.executable, "-m", "rhtl.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        cwd=ROOT,
     )
 
 
@@ -60,7 +64,9 @@ def at_step_mission(tmp_path: Path) -> str:
         ("sitl", "{m}"),
     ],
 )
-def test_at_step_is_refused_before_any_flight_starts(argv, at_step_mission: str, tmp_path: Path) -> None:
+def test_at_step_is_refused_before_any_flight_starts(
+    argv, at_step_mission: str, tmp_path: Path
+) -> None:
     args = [a.format(m=at_step_mission, tmp=tmp_path) for a in argv]
     proc = rhtl(*args)
     assert_one_line(proc, 2, "[[dynamic]] #1.appear", "at_step")
@@ -70,14 +76,64 @@ def test_at_step_is_refused_before_any_flight_starts(argv, at_step_mission: str,
 @pytest.mark.parametrize(
     "argv, needle",
     [
-        (("fly", PAPER, "--path", "3,1;3,2", "--autopilot", "udpin://0.0.0.0:14999", "--zenoh-connect", "bogus"), "bogus"),
+        (
+            (
+                "fly",
+                PAPER,
+                "--path",
+                "3,1;3,2",
+                "--autopilot",
+                "udpin://0.0.0.0:14999",
+                "--zenoh-connect",
+                "bogus",
+            ),
+            "bogus",
+        ),
         (("sitl", PAPER, "--zenoh-listen", "notalocator"), "notalocator"),
-        (("run", PAPER, "--autopilot", "udpin://0.0.0.0:14999", "--mocap", "zenoh", "--zenoh-listen", "nope"), "nope"),
+        (
+            (
+                "run",
+                PAPER,
+                "--autopilot",
+                "udpin://0.0.0.0:14999",
+                "--mocap",
+                "zenoh",
+                "--zenoh-listen",
+                "nope",
+            ),
+            "nope",
+        ),
         (("sitl", PAPER, "--signing-key", ""), "--signing-key"),
         (("run", PAPER, "--signing-key", ""), "--signing-key"),
         (("fly", PAPER, "--path", "3,1;3,2", "--sitl", "--signing-key", ""), "--signing-key"),
-        (("fly", PAPER, "--path", "3,1;3,2", "--sitl", "--backend", "mavsdk", "--signing-key", "k"), "pymavlink"),
-        (("fly", PAPER, "--path", "3,1;3,2", "--sitl", "--backend", "mavsdk", "--tlog", "x.tlog"), "pymavlink"),
+        (
+            (
+                "fly",
+                PAPER,
+                "--path",
+                "3,1;3,2",
+                "--sitl",
+                "--backend",
+                "mavsdk",
+                "--signing-key",
+                "k",
+            ),
+            "pymavlink",
+        ),
+        (
+            (
+                "fly",
+                PAPER,
+                "--path",
+                "3,1;3,2",
+                "--sitl",
+                "--backend",
+                "mavsdk",
+                "--tlog",
+                "x.tlog",
+            ),
+            "pymavlink",
+        ),
     ],
 )
 def test_bad_endpoints_and_keys_are_bad_input(argv, needle: str) -> None:

@@ -37,7 +37,10 @@ def test_yaw_conversions():
 @given(angle, st.floats(-1.4, 1.4), angle)
 def test_quaternion_round_trips(roll, pitch, yaw):
     q = frames.quat_from_euler(roll, pitch, yaw)
-    assert np.allclose(frames.quat_to_euler(q), (roll, pitch, yaw), atol=1e-9) or abs(abs(pitch) - math.pi / 2) < 1e-3
+    assert (
+        np.allclose(frames.quat_to_euler(q), (roll, pitch, yaw), atol=1e-9)
+        or abs(abs(pitch) - math.pi / 2) < 1e-3
+    )
     r = frames.quat_to_matrix(q)
     q2 = frames.matrix_to_quat(r)
     assert np.allclose(frames.quat_to_matrix(q2), r, atol=1e-12)
@@ -53,7 +56,9 @@ def test_attitude_conversion_known_headings():
     assert (roll, pitch) == pytest.approx((0.0, 0.0), abs=1e-12)
     assert yaw == pytest.approx(math.pi / 2)
     # Nose-up pitch stays nose-up (sign flips with the axis conventions).
-    q_ned = frames.quat_enu_flu_to_ned_frd(frames.quat_from_euler(0.0, -0.2, 0.0))  # FLU: -pitch about y-left = nose up
+    q_ned = frames.quat_enu_flu_to_ned_frd(
+        frames.quat_from_euler(0.0, -0.2, 0.0)
+    )  # FLU: -pitch about y-left = nose up
     _, pitch_ned, _ = frames.quat_to_euler(q_ned)
     assert pitch_ned == pytest.approx(0.2)
 
@@ -62,7 +67,9 @@ def test_quaternion_multiply_matches_matrices():
     a = frames.quat_from_euler(0.1, 0.2, 0.3)
     b = frames.quat_from_euler(-0.4, 0.5, 1.0)
     ab = frames.quat_multiply(a, b)
-    assert np.allclose(frames.quat_to_matrix(ab), frames.quat_to_matrix(a) @ frames.quat_to_matrix(b))
+    assert np.allclose(
+        frames.quat_to_matrix(ab), frames.quat_to_matrix(a) @ frames.quat_to_matrix(b)
+    )
 
 
 def test_quaternion_conjugate_is_the_inverse_rotation():

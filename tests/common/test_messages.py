@@ -16,7 +16,9 @@ from rhtl.messages import (
 
 
 def test_pose_round_trip():
-    p = MocapPose(t_s=12.5, pos_enu_m=(1.0, -2.0, 1.2), quat_enu_flu_wxyz=(0.9, 0.1, -0.2, 0.3), seq=42)
+    p = MocapPose(
+        t_s=12.5, pos_enu_m=(1.0, -2.0, 1.2), quat_enu_flu_wxyz=(0.9, 0.1, -0.2, 0.3), seq=42
+    )
     assert MocapPose.from_bytes(p.to_bytes()) == p
 
 

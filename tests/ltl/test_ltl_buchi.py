@@ -35,7 +35,9 @@ STANDARD = [
 ]
 
 
-def first_mismatch(formula: str, automaton: Buchi, rng: random.Random, lassos: int, props: tuple[str, ...]) -> tuple[object, ...] | None:
+def first_mismatch(
+    formula: str, automaton: Buchi, rng: random.Random, lassos: int, props: tuple[str, ...]
+) -> tuple[object, ...] | None:
     for _ in range(lassos):
         prefix, loop = random_lasso(rng, props)
         expected = holds_on_lasso(formula, prefix, loop)
@@ -69,7 +71,9 @@ def test_the_check_detects_a_broken_translator(monkeypatch: pytest.MonkeyPatch) 
     """Mark every move of an eventuality as accepting (forgets that U must be met)."""
     real_moves = alternating_module.Unfolding.moves
 
-    def broken(self: alternating_module.Unfolding, q: object) -> tuple[alternating_module.Move, ...]:
+    def broken(
+        self: alternating_module.Unfolding, q: object
+    ) -> tuple[alternating_module.Move, ...]:
         return tuple(alternating_module.Move(m.cube, m.targets, True) for m in real_moves(self, q))  # type: ignore[arg-type]
 
     monkeypatch.setattr(alternating_module.Unfolding, "moves", broken)
@@ -139,7 +143,14 @@ def test_same_automaton_in_processes_with_different_hash_seeds() -> None:
     outs = []
     for seed in ("1", "2"):
         env = {**os.environ, "PYTHONHASHSEED": seed}
-        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60, check=True)
+        proc = subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=60,
+            check=True,
+        )
         outs.append(proc.stdout)
     assert outs[0] == outs[1]
     assert outs[0].count("\n") == len(STANDARD) + 1

@@ -19,14 +19,20 @@ PAPER = "[]<> photo && [](photo -> (photo U (!photo U upload)))"
 def run_cli(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "rhtl.cli", "automaton", *args],
-        input=stdin, capture_output=True, text=True, timeout=60, check=False,
+        input=stdin,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
 
 
 @pytest.mark.parametrize(
     "formula", ["a U (b", "a && b)", "Photo", "a & b", "a && && b", "", "a U", "[]<>Fire"]
 )
-def test_bad_formulas_exit_2_with_one_line(formula: str, capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_formulas_exit_2_with_one_line(
+    formula: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     assert main([formula]) == 2
     out, err = capsys.readouterr()
     assert out == ""
@@ -63,7 +69,9 @@ def test_formats(capsys: pytest.CaptureFixture[str]) -> None:
     assert json.loads(capsys.readouterr().out)["kind"] == "dfa"
 
 
-def test_stdin_mode_one_result_a_line(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+def test_stdin_mode_one_result_a_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     lines = ["a U b", "(a", "", "[]<>a && []<>b", "A"]
     monkeypatch.setattr(sys, "stdin", io.StringIO("\n".join(lines) + "\n"))
     assert main(["-", "--format", "json"]) == 1
@@ -83,7 +91,10 @@ def test_stdin_mode_all_good_exits_0() -> None:
     assert [json.loads(x)["kind"] for x in proc.stdout.splitlines()] == ["dfa", "dfa"]
 
 
-@pytest.mark.skipif(shutil.which("spin") is None and not os.environ.get("CI"), reason="spin is not installed (CI installs it and never skips)")
+@pytest.mark.skipif(
+    shutil.which("spin") is None and not os.environ.get("CI"),
+    reason="spin is not installed (CI installs it and never skips)",
+)
 def test_spin_translator(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--translator", "spin", "--format", "json", "a U b"]) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -92,7 +103,9 @@ def test_spin_translator(capsys: pytest.CaptureFixture[str]) -> None:
     assert "spin failed" in capsys.readouterr().err
 
 
-def test_missing_translator_and_bad_combination(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+def test_missing_translator_and_bad_combination(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("PATH", "/nonexistent")
     assert main(["--translator", "ltl2ba", "a"]) == 1
     assert "not on PATH" in capsys.readouterr().err

@@ -26,14 +26,19 @@ def local_formula(service: list[str], avoid: list[str], order: list[tuple[str, s
 
 LOCAL = [
     "(true U end) && (<> assist) && (<> extinguish) && (!unsafe U end) && (!extinguish U assist)",
-    local_formula(["s1", "s2", "s3"], ["a1", "a2", "a3"], [("s1", "s2"), ("s1", "s3"), ("s2", "s3")]),
+    local_formula(
+        ["s1", "s2", "s3"], ["a1", "a2", "a3"], [("s1", "s2"), ("s1", "s3"), ("s2", "s3")]
+    ),
     local_formula(["s1", "s2"], ["a1"], []),
     local_formula([], ["a1", "a2"], []),
 ]
 
 
 def letters(props: tuple[str, ...]) -> list[frozenset[str]]:
-    return [frozenset(p for p, bit in zip(props, bits, strict=True) if bit) for bits in itertools.product((0, 1), repeat=len(props))]
+    return [
+        frozenset(p for p, bit in zip(props, bits, strict=True) if bit)
+        for bits in itertools.product((0, 1), repeat=len(props))
+    ]
 
 
 def assert_complete_deterministic(dfa: Dfa) -> None:
@@ -121,7 +126,9 @@ def test_cached_by_formula() -> None:
     assert to_dfa(LOCAL[1]) is to_dfa(LOCAL[1])
 
 
-@pytest.mark.parametrize("formula", ["[]a", "a V b", "!(a U b)", "<>[]a", "a -> []b", "a <-> <>b", "!<>a"])
+@pytest.mark.parametrize(
+    "formula", ["[]a", "a V b", "!(a U b)", "<>[]a", "a -> []b", "a <-> <>b", "!<>a"]
+)
 def test_refuses_non_cosafe(formula: str) -> None:
     assert not is_cosafe(formula)
     with pytest.raises(NotCoSafeError) as info:
@@ -181,7 +188,13 @@ def _dfa_as_buchi(dfa: Dfa, complement: bool) -> Buchi:
     so this accepts the words with an accepted prefix); with ``complement`` the
     non-accepting states accept instead (the words without one)."""
     accepting = frozenset(s for s in dfa.states if (s in dfa.accepting) != complement)
-    return Buchi(props=dfa.props, states=dfa.states, initial=(dfa.initial,), accepting=accepting, edges=dfa.edges)
+    return Buchi(
+        props=dfa.props,
+        states=dfa.states,
+        initial=(dfa.initial,),
+        accepting=accepting,
+        edges=dfa.edges,
+    )
 
 
 def test_dfa_and_buchi_translators_agree_exactly() -> None:
@@ -192,7 +205,9 @@ def test_dfa_and_buchi_translators_agree_exactly() -> None:
         formula = random_cosafe_formula(rng, rng.randint(1, 4))
         dfa = to_dfa(formula)
         f = parse(formula)
-        assert intersection_is_empty(_dfa_as_buchi(dfa, complement=False), to_buchi(Not(f))), formula
+        assert intersection_is_empty(_dfa_as_buchi(dfa, complement=False), to_buchi(Not(f))), (
+            formula
+        )
         assert intersection_is_empty(_dfa_as_buchi(dfa, complement=True), to_buchi(f)), formula
     for formula in LOCAL:
         dfa = to_dfa(formula)

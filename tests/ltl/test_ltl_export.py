@@ -103,8 +103,13 @@ def test_json_schema() -> None:
     assert "\n" not in to_json(b)
 
 
-@pytest.mark.skipif(shutil.which("spin") is None and not os.environ.get("CI"), reason="spin is not installed (CI installs it and never skips)")
-@pytest.mark.parametrize("formula", ["[]<> photo && [](photo -> (photo U (!photo U upload)))", "false", "<>[]photo"])
+@pytest.mark.skipif(
+    shutil.which("spin") is None and not os.environ.get("CI"),
+    reason="spin is not installed (CI installs it and never skips)",
+)
+@pytest.mark.parametrize(
+    "formula", ["[]<> photo && [](photo -> (photo U (!photo U upload)))", "false", "<>[]photo"]
+)
 def test_spin_accepts_our_never_claim_in_a_model(formula: str, tmp_path: Path) -> None:
     model = tmp_path / "model.pml"
     model.write_text(
@@ -112,7 +117,14 @@ def test_spin_accepts_our_never_claim_in_a_model(formula: str, tmp_path: Path) -
         "active proctype world() { do :: photo = !photo :: upload = !upload od }\n"
         + to_never(to_buchi(formula), formula)
     )
-    proc = subprocess.run(["spin", "-a", "model.pml"], cwd=tmp_path, capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        ["spin", "-a", "model.pml"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "error" not in (proc.stdout + proc.stderr).lower()
     assert (tmp_path / "pan.c").exists()

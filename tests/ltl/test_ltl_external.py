@@ -54,10 +54,14 @@ def test_reads_ltl2ba_layout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     rng = random.Random(8)
     for _ in range(200):
         prefix, loop = random_lasso(rng, ("a", "b"))
-        assert buchi_accepts_lasso(b, prefix, loop) == holds_on_lasso("[]<>a && []<>b", prefix, loop)
+        assert buchi_accepts_lasso(b, prefix, loop) == holds_on_lasso(
+            "[]<>a && []<>b", prefix, loop
+        )
 
 
-def test_timeout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+def test_timeout(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     fake_translator(tmp_path, monkeypatch, "exec sleep 30\n")
     with pytest.raises(ExternalTranslatorError, match=r"timed out after 0\.5 s"):
         run_external("ltl2ba", "a", timeout_s=0.5)
@@ -72,8 +76,14 @@ def test_failure_is_reported(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
         run_external("ltl2ba", "a")
 
 
-def test_garbage_never_claim_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    fake_translator(tmp_path, monkeypatch, 'printf "never {\\nT0_init:\\n\\tif\\n\\t:: what is this\\n\\tfi;\\n}\\n"\n')
+def test_garbage_never_claim_is_a_clear_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fake_translator(
+        tmp_path,
+        monkeypatch,
+        'printf "never {\\nT0_init:\\n\\tif\\n\\t:: what is this\\n\\tfi;\\n}\\n"\n',
+    )
     assert main(["--translator", "ltl2ba", "a"]) == 1
     err = capsys.readouterr().err
     assert "cannot read" in err and "line 4" in err and err.count("\n") == 1

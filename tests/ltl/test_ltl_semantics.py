@@ -31,11 +31,23 @@ A, B, AB = {"a"}, {"b"}, {"a", "b"}
         ("[](a -> X b)", [], [A, E], False),
         ("a <-> X a", [A], [A], True),
         ("!(a U b) <-> (!b V (!a && !b) || []!b)", [A], [B, E], True),
-        ("[]<> photo && [](photo -> (photo U (!photo U upload)))", [], [{"photo"}, E, {"upload"}], True),
-        ("[]<> photo && [](photo -> (photo U (!photo U upload)))", [], [{"photo"}, E, {"photo"}, {"upload"}], False),
+        (
+            "[]<> photo && [](photo -> (photo U (!photo U upload)))",
+            [],
+            [{"photo"}, E, {"upload"}],
+            True,
+        ),
+        (
+            "[]<> photo && [](photo -> (photo U (!photo U upload)))",
+            [],
+            [{"photo"}, E, {"photo"}, {"upload"}],
+            False,
+        ),
     ],
 )
-def test_lasso_semantics(formula: str, prefix: list[set[str]], loop: list[set[str]], expected: bool) -> None:
+def test_lasso_semantics(
+    formula: str, prefix: list[set[str]], loop: list[set[str]], expected: bool
+) -> None:
     assert holds_on_lasso(formula, prefix, loop) is expected
 
 

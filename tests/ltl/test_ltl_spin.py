@@ -20,7 +20,10 @@ from ground_station.ltl.random_formulas import random_formula, random_lasso
 from ground_station.ltl.semantics import holds_on_lasso
 from ground_station.ltl.syntax import Not
 
-pytestmark = pytest.mark.skipif(shutil.which("spin") is None and not os.environ.get("CI"), reason="spin is not installed (CI installs it and never skips)")
+pytestmark = pytest.mark.skipif(
+    shutil.which("spin") is None and not os.environ.get("CI"),
+    reason="spin is not installed (CI installs it and never skips)",
+)
 
 NO_X = ("!", "<>", "[]", "U", "V", "R", "&&", "||", "->", "<->")
 
@@ -31,7 +34,9 @@ def same_language_as_spin(formula: str) -> bool | None:
         theirs, theirs_neg = run_external("spin", f, 3.0), run_external("spin", Not(f), 3.0)
     except ExternalTranslatorError:
         return None
-    return intersection_is_empty(to_buchi(f), theirs_neg) and intersection_is_empty(theirs, to_buchi(Not(f)))
+    return intersection_is_empty(to_buchi(f), theirs_neg) and intersection_is_empty(
+        theirs, to_buchi(Not(f))
+    )
 
 
 def test_random_formulas_have_the_same_language_as_spin() -> None:
@@ -71,7 +76,9 @@ def test_spin_never_claims_read_back_correctly() -> None:
         b = run_external("spin", formula)
         for _ in range(100):
             prefix, loop = random_lasso(rng, ("a", "b"))
-            assert buchi_accepts_lasso(b, prefix, loop) == holds_on_lasso(formula, prefix, loop), formula
+            assert buchi_accepts_lasso(b, prefix, loop) == holds_on_lasso(formula, prefix, loop), (
+                formula
+            )
 
 
 def test_spin_refuses_next() -> None:

@@ -58,7 +58,9 @@ class Stack:
 
 @contextlib.contextmanager
 def sitl_stack(autopilot: str = "px4", extra: tuple[str, ...] = ()) -> Iterator[Stack]:
-    handle = start_sitl(MISSION_PATH, speed=SPEED, autopilot=autopilot, extra_args=extra, timeout_s=30)
+    handle = start_sitl(
+        MISSION_PATH, speed=SPEED, autopilot=autopilot, extra_args=extra, timeout_s=30
+    )
     try:
         session = open_session(connect=[handle.zenoh_endpoint])
         try:
@@ -68,8 +70,13 @@ def sitl_stack(autopilot: str = "px4", extra: tuple[str, ...] = ()) -> Iterator[
             setpoints: list[dict[str, Any]] = []
             status: list[dict[str, Any]] = []
             subs = [
-                session.declare_subscriber(keys.flight_setpoint(), lambda s: setpoints.append(json.loads(s.payload.to_bytes()))),
-                session.declare_subscriber(keys.flight_status(), lambda s: status.append(json.loads(s.payload.to_bytes()))),
+                session.declare_subscriber(
+                    keys.flight_setpoint(),
+                    lambda s: setpoints.append(json.loads(s.payload.to_bytes())),
+                ),
+                session.declare_subscriber(
+                    keys.flight_status(), lambda s: status.append(json.loads(s.payload.to_bytes()))
+                ),
             ]
             yield Stack(handle, session, clock, poses, setpoints, status)
             for sub in subs:
@@ -83,7 +90,13 @@ def sitl_stack(autopilot: str = "px4", extra: tuple[str, ...] = ()) -> Iterator[
 
 def interface(st: Stack, backend: Any, pose_source: Any = None, **kw: Any) -> FlightInterface:
     return FlightInterface(
-        backend, MISSION.grid, MISSION.vehicle.altitude_m, st.clock, pose_source or st.poses, session=st.session, **kw
+        backend,
+        MISSION.grid,
+        MISSION.vehicle.altitude_m,
+        st.clock,
+        pose_source or st.poses,
+        session=st.session,
+        **kw,
     )
 
 
@@ -138,7 +151,12 @@ def test_px4_flies_a_path_with_turns_inside_current_union_target(tmp_path: Path)
         assert set(sp) >= {"t_s", "vel_ned_mps", "yaw_ned_rad", "cell", "target", "mode", "state"}
         assert max(math.hypot(*s["vel_ned_mps"][:2]) for s in st.setpoints) <= 0.6 + 1e-6
         tos = [s["transition"]["to"] for s in st.status if "transition" in s]
-        assert tos[:3] == ["arming", "taking_off", "flying"] and tos[-4:] == ["holding", "landing", "landed", "disarmed"]
+        assert tos[:3] == ["arming", "taking_off", "flying"] and tos[-4:] == [
+            "holding",
+            "landing",
+            "landed",
+            "disarmed",
+        ]
         assert tos.count("holding") == 1  # only the planner silence at the end
     # the .tlog holds both directions and pymavlink reads it
     from pymavlink import mavutil
@@ -151,7 +169,12 @@ def test_px4_flies_a_path_with_turns_inside_current_union_target(tmp_path: Path)
     assert kinds.get("ODOMETRY", 0) > 100 and kinds.get("LOCAL_POSITION_NED", 0) > 10
     dump = shutil.which("mavlogdump.py")
     if dump:
-        out = subprocess.run([sys.executable, dump, "--types", "COMMAND_ACK", str(tlog)], capture_output=True, text=True, timeout=60)
+        out = subprocess.run(
+            [sys.executable, dump, "--types", "COMMAND_ACK", str(tlog)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert out.returncode == 0 and "COMMAND_ACK" in out.stdout
 
 
@@ -203,10 +226,16 @@ def test_mocap_dropout_zeroes_velocity_then_lands() -> None:
         fs = fi.stats.failsafes
         kinds = [f["kind"] for f in fs]
         lost = kinds.index("mocap_lost")
-        assert lost >= 1 and kinds[lost - 1] == "mocap_stale" and serious(fs)[0]["kind"] == "mocap_lost"
+        assert (
+            lost >= 1
+            and kinds[lost - 1] == "mocap_stale"
+            and serious(fs)[0]["kind"] == "mocap_lost"
+        )
         t_zero, t_land = fs[lost - 1]["t_s"], fs[lost]["t_s"]
         assert 0.0 < t_land - t_zero <= 0.41  # > 100 ms -> zero velocity, > 500 ms -> land
-        assert any(s["mode"] == "zero" and s["vel_ned_mps"] == [0.0, 0.0, 0.0] for s in st.setpoints)
+        assert any(
+            s["mode"] == "zero" and s["vel_ned_mps"] == [0.0, 0.0, 0.0] for s in st.setpoints
+        )
         assert fi.state == State.DISARMED
         assert not st.handle.truth()["armed"]
         assert any(s.get("failsafe", {}).get("kind") == "mocap_lost" for s in st.status)
@@ -257,7 +286,9 @@ class ForeignClockPoses:
 def test_plain_pose_source_on_a_foreign_clock_is_aged_by_arrival() -> None:
     with sitl_stack("px4") as st:
         backend = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
-        with airborne(st, backend, pose_source=ForeignClockPoses(st.poses), pose_times_on_clock=False) as fi:
+        with airborne(
+            st, backend, pose_source=ForeignClockPoses(st.poses), pose_times_on_clock=False
+        ) as fi:
             assert fi.fly_to((3, 2)).cell == (3, 2)
             assert serious(fi.stats.failsafes) == []
             st.handle.set_faults(st.session, mocap_dropout_rate=1.0)
@@ -300,7 +331,18 @@ def test_signed_link_works_and_unsigned_is_refused() -> None:
 
 
 def test_rhtl_fly_end_to_end_and_bad_input() -> None:
-    cmd = [sys.executable, "-m", "rhtl.cli", "fly", str(MISSION_PATH), "--path", "3,1;3,2;4,2", "--sitl", "--speed", str(SPEED)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "rhtl.cli",
+        "fly",
+        str(MISSION_PATH),
+        "--path",
+        "3,1;3,2;4,2",
+        "--sitl",
+        "--speed",
+        str(SPEED),
+    ]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=100)
     assert out.returncode == 0, out.stderr[-2000:]
     summary = json.loads(out.stdout.strip().splitlines()[-1])
@@ -313,5 +355,12 @@ def test_rhtl_fly_end_to_end_and_bad_input() -> None:
         (["--path", "3,1", "--autopilot", "udp:1.2.3.4"], "autopilot URL"),
         (["--path", "3,1"], "one of the arguments --sitl --autopilot is required"),
     ):
-        res = subprocess.run([sys.executable, "-m", "rhtl.cli", "fly", str(MISSION_PATH), *bad], capture_output=True, text=True, timeout=30)
-        assert res.returncode == 2 and fragment in res.stderr and res.stderr.count("\n") == 1, res.stderr
+        res = subprocess.run(
+            [sys.executable, "-m", "rhtl.cli", "fly", str(MISSION_PATH), *bad],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        assert res.returncode == 2 and fragment in res.stderr and res.stderr.count("\n") == 1, (
+            res.stderr
+        )

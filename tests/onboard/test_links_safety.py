@@ -74,7 +74,12 @@ def test_transitions_are_logged_with_reasons_and_illegal_ones_refused() -> None:
     m.transition(State.ARMING, 0.0, "user")
     m.transition(State.TAKING_OFF, 1.0, "armed")
     assert [t.to_state for t in seen] == [State.ARMING, State.TAKING_OFF]
-    assert seen[1].to_json_dict() == {"t_s": 1.0, "from": "arming", "to": "taking_off", "reason": "armed"}
+    assert seen[1].to_json_dict() == {
+        "t_s": 1.0,
+        "from": "arming",
+        "to": "taking_off",
+        "reason": "armed",
+    }
 
 
 def test_mocap_stale_zeroes_velocity_then_lands() -> None:
@@ -85,7 +90,13 @@ def test_mocap_stale_zeroes_velocity_then_lands() -> None:
     for _ in range(40):  # 50 Hz for 0.8 s without a pose
         clock.advance(0.02)
         t = clock.now_s()
-        v = m.assess(t, mocap_age_s=t - last_pose_s, link_age_s=0.1, planner_age_s=0.0, pos_enu_m=(1.0, 1.0, 1.0))
+        v = m.assess(
+            t,
+            mocap_age_s=t - last_pose_s,
+            link_age_s=0.1,
+            planner_age_s=0.0,
+            pos_enu_m=(1.0, 1.0, 1.0),
+        )
         actions.append((round(t, 2), v.action))
     first_zero = next(t for t, a in actions if a == Action.ZERO_VELOCITY)
     first_land = next(t for t, a in actions if a == Action.LAND)

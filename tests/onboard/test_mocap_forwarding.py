@@ -30,7 +30,14 @@ def test_velocity_estimate_is_the_least_squares_slope() -> None:
     v_true = np.array([0.4, -0.2, 0.1])
     for k in range(60):
         t = k / 120.0
-        est.add(MocapPose(t, tuple(np.array([1.0, 2.0, 1.0]) + v_true * t + rng.normal(0, 0.0005, 3)), (1, 0, 0, 0), k))
+        est.add(
+            MocapPose(
+                t,
+                tuple(np.array([1.0, 2.0, 1.0]) + v_true * t + rng.normal(0, 0.0005, 3)),
+                (1, 0, 0, 0),
+                k,
+            )
+        )
     v = est.velocity_enu_mps()
     assert v is not None and np.allclose(v, v_true, atol=0.03)
     assert VelocityEstimator().velocity_enu_mps() is None
@@ -101,7 +108,9 @@ def test_natnet_axes_map_to_enu(up: str) -> None:
         c = math.cos(0.2)
         pose = natnet_to_pose((0, 0, 0), (0.0, s, 0.0, c), 3.0, 5, "y")
     else:
-        pose = natnet_to_pose((1.0, 2.0, 1.5), (0.0, 0.0, math.sin(0.2), math.cos(0.2)), 3.0, 5, "z")
+        pose = natnet_to_pose(
+            (1.0, 2.0, 1.5), (0.0, 0.0, math.sin(0.2), math.cos(0.2)), 3.0, 5, "z"
+        )
         assert pose.pos_enu_m == pytest.approx((1.0, 2.0, 1.5))
     r = quat_to_matrix(pose.quat_enu_flu_wxyz)
     assert r[2, 2] == pytest.approx(1.0)  # still level
@@ -110,7 +119,12 @@ def test_natnet_axes_map_to_enu(up: str) -> None:
 
 class _Rb:
     def __init__(self, id_num: int, valid: bool) -> None:
-        self.id_num, self.pos, self.rot, self.tracking_valid = id_num, (0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0), valid
+        self.id_num, self.pos, self.rot, self.tracking_valid = (
+            id_num,
+            (0.0, 1.0, 0.0),
+            (0.0, 0.0, 0.0, 1.0),
+            valid,
+        )
 
 
 class _Frame:

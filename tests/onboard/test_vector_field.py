@@ -105,7 +105,9 @@ def test_fields_agree_on_the_shared_facet(trial: int) -> None:
     cur, tgt, f = random_pair(RNG)
     assert shared_facet(cur, tgt) == f
     params = FieldParams(
-        speed_mps=float(RNG.uniform(0.1, 1.0)), lateral_speed_mps=float(RNG.uniform(0.1, 1.0)), max_speed_mps=10.0
+        speed_mps=float(RNG.uniform(0.1, 1.0)),
+        lateral_speed_mps=float(RNG.uniform(0.1, 1.0)),
+        max_speed_mps=10.0,
     )
     field = CellTransitionField(cur, tgt, params)
     assert field.current_vertex_vel is not None
@@ -127,7 +129,9 @@ def test_speed_limit_scales_down_only() -> None:
     assert np.allclose(limit_speed(np.array([0.3, 0.4]), 1.0), [0.3, 0.4])
 
 
-def simulate(field: CellTransitionField, p0: np.ndarray, dt: float, t_end: float, lag_s: float = 0.0):
+def simulate(
+    field: CellTransitionField, p0: np.ndarray, dt: float, t_end: float, lag_s: float = 0.0
+):
     """Integrate a point (optionally with first-order velocity lag) through the field."""
     p = np.array(p0, dtype=float)
     v = np.zeros(3)
@@ -143,7 +147,9 @@ def simulate(field: CellTransitionField, p0: np.ndarray, dt: float, t_end: float
 @pytest.mark.parametrize("trial", range(25))
 def test_trajectories_stay_in_current_union_target_and_reach_the_target(trial: int) -> None:
     cur, tgt, _ = random_pair(RNG)
-    field = CellTransitionField(cur, tgt, FieldParams(speed_mps=0.5, lateral_speed_mps=0.4, max_speed_mps=0.6))
+    field = CellTransitionField(
+        cur, tgt, FieldParams(speed_mps=0.5, lateral_speed_mps=0.4, max_speed_mps=0.6)
+    )
     start = np.array([*RNG.uniform(cur.min_enu_m, cur.max_enu_m), 0.8])
     path = simulate(field, start, dt=0.004, t_end=40.0)
     assert max(excursion_m(p, (cur, tgt)) for p in path) == 0.0

@@ -37,9 +37,16 @@ def paper_buchi() -> Buchi:
             Edge(s, _g((p,), (u,)), "q1"),
             Edge(s, _g((), (p, u)), "q2"),
         ]
-    e += [Edge("q2", _g((p, u)), "P"), Edge("q2", _g((u,), (p,)), "q0"), Edge("q2", _g((), (p, u)), "q2")]
+    e += [
+        Edge("q2", _g((p, u)), "P"),
+        Edge("q2", _g((u,), (p,)), "q0"),
+        Edge("q2", _g((), (p, u)), "q2"),
+    ]
     return Buchi(
-        props=(p, u), states=("q0", "P", "q1", "q2"), initial=("q0",), accepting=frozenset({"P"}),
+        props=(p, u),
+        states=("q0", "P", "q1", "q2"),
+        initial=("q0",),
+        accepting=frozenset({"P"}),
         edges=tuple(e),
     )
 
@@ -71,7 +78,9 @@ def local_dfa(present, priority, avoid) -> Dfa:
             others = [q for q in props if q != p]
             if p == "end":
                 nxt = (done, True)
-            elif p in avoids or any(priority[s1] < priority[p] and s1 not in done for s1 in services):
+            elif p in avoids or any(
+                priority[s1] < priority[p] and s1 not in done for s1 in services
+            ):
                 nxt = None
             else:
                 nxt = (done | {p}, False)
@@ -87,8 +96,13 @@ def local_dfa(present, priority, avoid) -> Dfa:
             edges.append(Edge(src, _g((a, b)), "dead"))
     states.append("dead")
     edges.append(Edge("dead", TRUE, "dead"))
-    return Dfa(props=props, states=tuple(states), initial=name(frozenset(), False),
-               accepting=frozenset(accepting), edges=tuple(edges))
+    return Dfa(
+        props=props,
+        states=tuple(states),
+        initial=name(frozenset(), False),
+        accepting=frozenset(accepting),
+        edges=tuple(edges),
+    )
 
 
 def local_dfa_from_text(text: str) -> Dfa:

@@ -26,8 +26,13 @@ class Run:
         return [(k, r) for k, d in enumerate(self.decisions) for r in d.serviced]
 
 
-def run_grid(mission: Mission, heuristic: str, steps: int, ctl: RecedingHorizonController | None = None,
-             stop_on_status: bool = True) -> Run:
+def run_grid(
+    mission: Mission,
+    heuristic: str,
+    steps: int,
+    ctl: RecedingHorizonController | None = None,
+    stop_on_status: bool = True,
+) -> Run:
     ctl = ctl or RecedingHorizonController(mission, heuristic)
     world = GridWorld(mission)
     run = Run()

@@ -22,7 +22,9 @@ def _run(capsys, *argv):
 
 def test_paper_mission_json_lines(capsys, tmp_path):
     png = tmp_path / "paper.png"
-    code, lines, err = _run(capsys, MISSIONS / "paper.toml", "--steps", 30, "--heuristic", "manhattan", "--plot", png)
+    code, lines, err = _run(
+        capsys, MISSIONS / "paper.toml", "--steps", 30, "--heuristic", "manhattan", "--plot", png
+    )
     assert code == 0, err
     steps, status = lines[:-1], lines[-1]
     assert len(steps) == 30 and [s["step"] for s in steps] == list(range(30))
@@ -36,7 +38,9 @@ def test_paper_mission_json_lines(capsys, tmp_path):
 
 
 def test_u_trap_stuck_in_paper_mode_and_solved_in_adaptive_mode(capsys):
-    code, lines, _ = _run(capsys, MISSIONS / "u_trap.toml", "--steps", 200, "--heuristic", "manhattan")
+    code, lines, _ = _run(
+        capsys, MISSIONS / "u_trap.toml", "--steps", 200, "--heuristic", "manhattan"
+    )
     assert code == 4 and lines[-1]["status"] == "stuck" and "no progress" in lines[-1]["reason"]
     assert not any("goal" in s["serviced"] for s in lines[:-1])
     code, lines, _ = _run(capsys, MISSIONS / "u_trap.toml", "--steps", 200)
@@ -56,7 +60,7 @@ def test_aborted_exit_4(capsys, tmp_path):
     # no local plan exists (Alg. 3 line 22) and the run stops with the cell named
     p = tmp_path / "walled.toml"
     p.write_text(
-        '[grid]\nsize = [9, 9]\n[static]\na = [[0, 0]]\nb = [[8, 8]]\n[vehicle]\nstart = [0, 0]\n'
+        "[grid]\nsize = [9, 9]\n[static]\na = [[0, 0]]\nb = [[8, 8]]\n[vehicle]\nstart = [0, 0]\n"
         'sensing = [5, 5]\n[spec]\nglobal = "[]<> a && []<> b"\navoid = ["unsafe"]\n'
         'service = { assist = 0 }\n[colors]\na = "#101010"\nb = "#202020"\n'
         '[[dynamic]]\nrequest = "assist"\ncells = [[2, 4]]\n'
@@ -85,8 +89,11 @@ def test_bad_input_exit_2(capsys, argv, needle):
 
 def test_bad_formula_exit_2(capsys, tmp_path):
     p = tmp_path / "f.toml"
-    p.write_text((MISSIONS / "paper.toml").read_text().replace(
-        'global = "[]<> photo', 'global = "[]<> (photo'))
+    p.write_text(
+        (MISSIONS / "paper.toml")
+        .read_text()
+        .replace('global = "[]<> photo', 'global = "[]<> (photo')
+    )
     code, _, err = _run(capsys, p, "--steps", 3)
     assert code == 2 and "[spec].global" in err and len(err.strip().splitlines()) == 1
 
@@ -102,20 +109,26 @@ def test_console_script_end_to_end():
     """The installed `rhtl plan` entry point, as a user runs it."""
     proc = subprocess.run(
         [sys.executable, "-m", "rhtl.cli", "plan", str(MISSIONS / "paper.toml"), "--steps", "5"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 0, proc.stderr
     lines = [json.loads(x) for x in proc.stdout.splitlines()]
     assert len(lines) == 6 and lines[-1]["status"] == "ok"
     bad = subprocess.run(
         [sys.executable, "-m", "rhtl.cli", "plan", str(MISSIONS / "paper.toml")],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert bad.returncode == 2 and "--steps" in bad.stderr
 
 
 def test_static_cell_trap_stuck_in_paper_mode_and_solved_in_adaptive_mode(capsys):
-    code, lines, _ = _run(capsys, MISSIONS / "static_trap.toml", "--steps", 150, "--heuristic", "manhattan")
+    code, lines, _ = _run(
+        capsys, MISSIONS / "static_trap.toml", "--steps", 150, "--heuristic", "manhattan"
+    )
     assert code == 4 and lines[-1]["status"] == "stuck"
     assert not any("upload" in s["serviced"] for s in lines[:-1])
     code, lines, _ = _run(capsys, MISSIONS / "static_trap.toml", "--steps", 150)

@@ -22,7 +22,8 @@ def test_cyclic_components_are_the_sccs_with_a_cycle() -> None:
         g.add_nodes_from(succ)
         g.add_edges_from((v, w) for v, ws in succ.items() for w in ws)
         expected = {
-            frozenset(c) for c in nx.strongly_connected_components(g)
+            frozenset(c)
+            for c in nx.strongly_connected_components(g)
             if len(c) > 1 or any(g.has_edge(v, v) for v in c)
         }
         got = cyclic_components(sorted(succ), succ)

@@ -62,9 +62,18 @@ def test_good_mission_parses_with_all_fields():
 
 def test_optional_fields_default():
     m = parse_mission(
-        '[grid]\nsize = [4, 4]\n[static]\nphoto = [[1, 1]]\n[vehicle]\nstart = [0, 0]\nsensing = [3, 3]\n'
-        '[spec]\nglobal = "[]<> photo"\n', source="d.toml", default_name="d")
-    assert (m.name, m.grid.cell_m, m.grid.origin_enu_m, m.vehicle.altitude_m, m.dynamic) == ("d", 0.6, (0.0, 0.0), 1.0, ())
+        "[grid]\nsize = [4, 4]\n[static]\nphoto = [[1, 1]]\n[vehicle]\nstart = [0, 0]\nsensing = [3, 3]\n"
+        '[spec]\nglobal = "[]<> photo"\n',
+        source="d.toml",
+        default_name="d",
+    )
+    assert (m.name, m.grid.cell_m, m.grid.origin_enu_m, m.vehicle.altitude_m, m.dynamic) == (
+        "d",
+        0.6,
+        (0.0, 0.0),
+        1.0,
+        (),
+    )
     assert m.spec.avoid == () and m.spec.service == ()
 
 
@@ -75,39 +84,186 @@ def _edit(old: str, new: str) -> str:
 
 BAD = [
     ("not TOML", "[grid\nsize = 3", "", "not valid TOML"),
-    ("missing [grid]", _edit("[grid]\nsize = [11, 12]\ncell_m = 0.6\norigin_enu_m = [1.0, 2.0]\n", ""), "[grid]", "missing section"),
-    ("missing [vehicle]", _edit("[vehicle]\nstart = [3, 1]\nsensing = [5, 5]\naltitude_m = 1.2\n", ""), "[vehicle]", "missing section"),
+    (
+        "missing [grid]",
+        _edit("[grid]\nsize = [11, 12]\ncell_m = 0.6\norigin_enu_m = [1.0, 2.0]\n", ""),
+        "[grid]",
+        "missing section",
+    ),
+    (
+        "missing [vehicle]",
+        _edit("[vehicle]\nstart = [3, 1]\nsensing = [5, 5]\naltitude_m = 1.2\n", ""),
+        "[vehicle]",
+        "missing section",
+    ),
     ("missing [spec]", GOOD.split("[spec]")[0], "[spec]", "missing section"),
-    ("missing [static]", _edit("[static]\nphoto = [[3, 1]]\nupload = [[5, 10], [9, 7]]\n", ""), "[static]", "missing section"),
+    (
+        "missing [static]",
+        _edit("[static]\nphoto = [[3, 1]]\nupload = [[5, 10], [9, 7]]\n", ""),
+        "[static]",
+        "missing section",
+    ),
     ("missing grid size", _edit("size = [11, 12]\n", ""), "[grid].size", "missing key"),
-    ("missing global", _edit('global = "[]<> photo && [](photo -> (photo U (!photo U upload)))"\n', ""), "[spec].global", "missing key"),
-    ("static cell outside", _edit("photo = [[3, 1]]", "photo = [[11, 1]]"), "[static].photo[0]", "outside the grid"),
-    ("start outside", _edit("start = [3, 1]", "start = [3, -1]"), "[vehicle].start", "outside the grid"),
-    ("dynamic cell outside", _edit("cells = [[3, 8], [4, 8]]", "cells = [[3, 8], [4, 12]]"), "[[dynamic]] #1.cells[1]", "outside the grid"),
-    ("after_visit outside", _edit("after_visit = [9, 7]", "after_visit = [99, 7]"), "[[dynamic]] #2.appear.after_visit", "outside the grid"),
-    ("two static requests on a cell", _edit("upload = [[5, 10], [9, 7]]", "upload = [[5, 10], [3, 1]]"), "[static].upload", "already holds static request 'photo'"),
-    ("even window", _edit("sensing = [5, 5]", "sensing = [5, 4]"), "[vehicle].sensing", "odd window sizes > 1"),
-    ("too small window", _edit("sensing = [5, 5]", "sensing = [1, 5]"), "[vehicle].sensing", "odd window sizes > 1"),
-    ("priority a string", _edit("assist = 0,", 'assist = "high",'), "[spec].service.assist", "integer priority"),
-    ("priority a float", _edit("assist = 0,", "assist = 0.5,"), "[spec].service.assist", "integer priority"),
-    ("priority a bool", _edit("assist = 0,", "assist = true,"), "[spec].service.assist", "integer priority"),
-    ("unknown appear trigger", _edit("appear = { at_step = 40 }", "appear = { at_minute = 4 }"), "[[dynamic]] #3.appear", "unknown trigger 'at_minute'"),
-    ("two appear triggers", _edit("appear = { at_step = 40 }", "appear = { at_step = 40, at_s = 1.0 }"), "[[dynamic]] #3.appear", "exactly one trigger"),
-    ("negative at_step", _edit("appear = { at_step = 40 }", "appear = { at_step = -1 }"), "[[dynamic]] #3.appear.at_step", ">= 0"),
-    ("avoided and serviced", _edit('avoid = ["unsafe"]', 'avoid = ["unsafe", "assist"]'), "[spec].service.assist", "both avoided and serviced"),
+    (
+        "missing global",
+        _edit('global = "[]<> photo && [](photo -> (photo U (!photo U upload)))"\n', ""),
+        "[spec].global",
+        "missing key",
+    ),
+    (
+        "static cell outside",
+        _edit("photo = [[3, 1]]", "photo = [[11, 1]]"),
+        "[static].photo[0]",
+        "outside the grid",
+    ),
+    (
+        "start outside",
+        _edit("start = [3, 1]", "start = [3, -1]"),
+        "[vehicle].start",
+        "outside the grid",
+    ),
+    (
+        "dynamic cell outside",
+        _edit("cells = [[3, 8], [4, 8]]", "cells = [[3, 8], [4, 12]]"),
+        "[[dynamic]] #1.cells[1]",
+        "outside the grid",
+    ),
+    (
+        "after_visit outside",
+        _edit("after_visit = [9, 7]", "after_visit = [99, 7]"),
+        "[[dynamic]] #2.appear.after_visit",
+        "outside the grid",
+    ),
+    (
+        "two static requests on a cell",
+        _edit("upload = [[5, 10], [9, 7]]", "upload = [[5, 10], [3, 1]]"),
+        "[static].upload",
+        "already holds static request 'photo'",
+    ),
+    (
+        "even window",
+        _edit("sensing = [5, 5]", "sensing = [5, 4]"),
+        "[vehicle].sensing",
+        "odd window sizes > 1",
+    ),
+    (
+        "too small window",
+        _edit("sensing = [5, 5]", "sensing = [1, 5]"),
+        "[vehicle].sensing",
+        "odd window sizes > 1",
+    ),
+    (
+        "priority a string",
+        _edit("assist = 0,", 'assist = "high",'),
+        "[spec].service.assist",
+        "integer priority",
+    ),
+    (
+        "priority a float",
+        _edit("assist = 0,", "assist = 0.5,"),
+        "[spec].service.assist",
+        "integer priority",
+    ),
+    (
+        "priority a bool",
+        _edit("assist = 0,", "assist = true,"),
+        "[spec].service.assist",
+        "integer priority",
+    ),
+    (
+        "unknown appear trigger",
+        _edit("appear = { at_step = 40 }", "appear = { at_minute = 4 }"),
+        "[[dynamic]] #3.appear",
+        "unknown trigger 'at_minute'",
+    ),
+    (
+        "two appear triggers",
+        _edit("appear = { at_step = 40 }", "appear = { at_step = 40, at_s = 1.0 }"),
+        "[[dynamic]] #3.appear",
+        "exactly one trigger",
+    ),
+    (
+        "negative at_step",
+        _edit("appear = { at_step = 40 }", "appear = { at_step = -1 }"),
+        "[[dynamic]] #3.appear.at_step",
+        ">= 0",
+    ),
+    (
+        "avoided and serviced",
+        _edit('avoid = ["unsafe"]', 'avoid = ["unsafe", "assist"]'),
+        "[spec].service.assist",
+        "both avoided and serviced",
+    ),
     ("unknown top-level key", "colour = 3\n" + GOOD, "colour", "unknown key"),
-    ("unknown grid key", _edit("cell_m = 0.6", "cell_size = 0.6"), "[grid].cell_size", "unknown key"),
-    ("unknown vehicle key", _edit("altitude_m = 1.2", "height = 1.2"), "[vehicle].height", "unknown key"),
-    ("unknown spec key", _edit('avoid = ["unsafe"]', 'avoid = ["unsafe"]\nprio = 1'), "[spec].prio", "unknown key"),
-    ("unknown dynamic key", _edit('request = "unsafe"', 'request = "unsafe"\nwhen = 3'), "[[dynamic]] #1.when", "unknown key"),
-    ("dynamic request not in spec", _edit('request = "unsafe"', 'request = "flood"'), "[[dynamic]] #1.request", "neither in [spec].avoid nor in [spec].service"),
-    ("dynamic on a static cell", _edit("cells = [[3, 8], [4, 8]]", "cells = [[9, 7]]"), "[[dynamic]] #1.cells", "holds static request 'upload'"),
-    ("start on an unsafe cell", _edit("cells = [[3, 8], [4, 8]]", "cells = [[3, 8], [4, 8]]").replace("start = [3, 1]", "start = [3, 8]"), "[[dynamic]] #1.cells", "start cell [3, 8] holds avoidance request"),
-    ("upper-case request", _edit("photo = [[3, 1]]", "Photo = [[3, 1]]"), "[static].Photo", "lower case"),
-    ("static and dynamic at once", _edit('avoid = ["unsafe"]', 'avoid = ["unsafe", "photo"]'), "[spec]", "static (in [static]) and dynamic"),
-    ("cell not a pair", _edit("photo = [[3, 1]]", "photo = [[3, 1, 2]]"), "[static].photo[0]", "pair"),
+    (
+        "unknown grid key",
+        _edit("cell_m = 0.6", "cell_size = 0.6"),
+        "[grid].cell_size",
+        "unknown key",
+    ),
+    (
+        "unknown vehicle key",
+        _edit("altitude_m = 1.2", "height = 1.2"),
+        "[vehicle].height",
+        "unknown key",
+    ),
+    (
+        "unknown spec key",
+        _edit('avoid = ["unsafe"]', 'avoid = ["unsafe"]\nprio = 1'),
+        "[spec].prio",
+        "unknown key",
+    ),
+    (
+        "unknown dynamic key",
+        _edit('request = "unsafe"', 'request = "unsafe"\nwhen = 3'),
+        "[[dynamic]] #1.when",
+        "unknown key",
+    ),
+    (
+        "dynamic request not in spec",
+        _edit('request = "unsafe"', 'request = "flood"'),
+        "[[dynamic]] #1.request",
+        "neither in [spec].avoid nor in [spec].service",
+    ),
+    (
+        "dynamic on a static cell",
+        _edit("cells = [[3, 8], [4, 8]]", "cells = [[9, 7]]"),
+        "[[dynamic]] #1.cells",
+        "holds static request 'upload'",
+    ),
+    (
+        "start on an unsafe cell",
+        _edit("cells = [[3, 8], [4, 8]]", "cells = [[3, 8], [4, 8]]").replace(
+            "start = [3, 1]", "start = [3, 8]"
+        ),
+        "[[dynamic]] #1.cells",
+        "start cell [3, 8] holds avoidance request",
+    ),
+    (
+        "upper-case request",
+        _edit("photo = [[3, 1]]", "Photo = [[3, 1]]"),
+        "[static].Photo",
+        "lower case",
+    ),
+    (
+        "static and dynamic at once",
+        _edit('avoid = ["unsafe"]', 'avoid = ["unsafe", "photo"]'),
+        "[spec]",
+        "static (in [static]) and dynamic",
+    ),
+    (
+        "cell not a pair",
+        _edit("photo = [[3, 1]]", "photo = [[3, 1, 2]]"),
+        "[static].photo[0]",
+        "pair",
+    ),
     ("negative cell size", _edit("cell_m = 0.6", "cell_m = -0.6"), "[grid].cell_m", "positive"),
-    ("avoid not a list", _edit('avoid = ["unsafe"]', 'avoid = "unsafe"'), "[spec].avoid", "list of request names"),
+    (
+        "avoid not a list",
+        _edit('avoid = ["unsafe"]', 'avoid = "unsafe"'),
+        "[spec].avoid",
+        "list of request names",
+    ),
 ]
 
 
@@ -152,7 +308,9 @@ def test_requests_without_a_paper_colour_get_distinct_spare_colours() -> None:
 
 
 def test_a_colour_for_a_name_the_mission_does_not_use_is_refused() -> None:
-    with pytest.raises(MissionError, match=r"c\.toml: \[colors\]\.foo: 'foo' is not a request of this mission"):
+    with pytest.raises(
+        MissionError, match=r"c\.toml: \[colors\]\.foo: 'foo' is not a request of this mission"
+    ):
         parse_mission(CUSTOM + '[colors]\nfoo = "#123456"\n', source="c.toml")
 
 

@@ -49,10 +49,12 @@ def random_mission(rng: random.Random) -> str:
     formula = shape.format(a=kinds[0], b=kinds[1], c=kinds[2])
     lines = [
         f"[grid]\nsize = [{w}, {h}]",
-        "[static]", *(f"{k} = {[list(c) for c in cs]}" for k, cs in static.items()),
+        "[static]",
+        *(f"{k} = {[list(c) for c in cs]}" for k, cs in static.items()),
         f"[vehicle]\nstart = {list(start)}\nsensing = [{sx}, {sy}]",
         f'[spec]\nglobal = "{formula}"\navoid = ["unsafe"]\nservice = {{ assist = 0, extinguish = 1 }}',
-        "[colors]", *(f'{k} = "#{20 + 40 * i:02x}{90 + i:02x}{200 - i:02x}"' for i, k in enumerate(kinds)),
+        "[colors]",
+        *(f'{k} = "#{20 + 40 * i:02x}{90 + i:02x}{200 - i:02x}"' for i, k in enumerate(kinds)),
     ]
     if walls:
         lines.append(f'[[dynamic]]\nrequest = "unsafe"\ncells = {[list(c) for c in sorted(walls)]}')
@@ -61,8 +63,13 @@ def random_mission(rng: random.Random) -> str:
             break
         req = rng.choice(["assist", "extinguish"])
         cells = [list(rest.pop()) for _ in range(min(len(rest), rng.randint(1, 2)))]
-        trig = rng.choice(["", f"appear = {{ at_step = {rng.randint(0, 60)} }}",
-                           f"appear = {{ after_visit = {list(static[kinds[1]][0])} }}"])
+        trig = rng.choice(
+            [
+                "",
+                f"appear = {{ at_step = {rng.randint(0, 60)} }}",
+                f"appear = {{ after_visit = {list(static[kinds[1]][0])} }}",
+            ]
+        )
         lines.append(f'[[dynamic]]\nrequest = "{req}"\ncells = {cells}\n{trig}')
     return "\n".join(lines) + "\n"
 
@@ -116,10 +123,11 @@ def check_run(mission, heuristic, steps):
             return d.status, checked
         nxt = d.next_cell
         assert abs(nxt[0] - cell[0]) + abs(nxt[1] - cell[1]) <= 1 and mission.grid.contains(nxt)
-        prev_sensed = {c: r for c, r in sensed.items() if _in_window(cell, c, mission.vehicle.sensing)}
+        prev_sensed = {
+            c: r for c, r in sensed.items() if _in_window(cell, c, mission.vehicle.sensing)
+        }
         cell = nxt
     return "ok", checked
-
 
 
 @pytest.mark.parametrize("heuristic", ["adaptive", "manhattan"])

@@ -12,7 +12,21 @@ from ground_station.mission import load_mission
 PAPER = Path(__file__).resolve().parents[2] / "missions" / "paper.toml"
 
 # c3,1 north to c3,6, blocked north, east to c5,6, then on to the upload at c9,7
-FIRST_LEG = [(3, 1), (3, 2), (3, 3), (3, 4), (3, 5), (3, 6), (4, 6), (5, 6), (5, 7), (6, 7), (7, 7), (8, 7), (9, 7)]
+FIRST_LEG = [
+    (3, 1),
+    (3, 2),
+    (3, 3),
+    (3, 4),
+    (3, 5),
+    (3, 6),
+    (4, 6),
+    (5, 6),
+    (5, 7),
+    (6, 7),
+    (7, 7),
+    (8, 7),
+    (9, 7),
+]
 # leaving c9,7 the fire at c9,4 is seen first; at c8,4 the survivor at c9,2 comes into view
 RETURN_LEG = [(8, 7), (8, 6), (8, 5), (8, 4), (8, 3), (8, 2), (9, 2), (9, 3), (9, 4)]
 

@@ -40,10 +40,21 @@ rescue = "#334455"
 """
 
 
-def mission(w=8, h=8, static='a = [[1, 1]]\nb = [[6, 6]]', start="[1, 1]", sx=5, sy=5,
-            formula="[]<> a && []<> b", extra=""):
-    return parse_mission(BASE.format(w=w, h=h, static=static, start=start, sx=sx, sy=sy,
-                                     formula=formula, extra=extra))
+def mission(
+    w=8,
+    h=8,
+    static="a = [[1, 1]]\nb = [[6, 6]]",
+    start="[1, 1]",
+    sx=5,
+    sy=5,
+    formula="[]<> a && []<> b",
+    extra="",
+):
+    return parse_mission(
+        BASE.format(
+            w=w, h=h, static=static, start=start, sx=sx, sy=sy, formula=formula, extra=extra
+        )
+    )
 
 
 # ------------------------------------------------------------------------ known map
@@ -104,8 +115,12 @@ def test_known_map_unknown_keeps_memory_and_version_counts_changes():
 
 # ------------------------------------------------------------------------ T and G
 def test_transition_system_weights():
-    m = mission(static='a = [[1, 1]]\nb = [[6, 6]]\nc = [[3, 1]]', start="[0, 1]",
-                formula="[]<> a", extra='c = "#445566"')
+    m = mission(
+        static="a = [[1, 1]]\nb = [[6, 6]]\nc = [[3, 1]]",
+        start="[0, 1]",
+        formula="[]<> a",
+        extra='c = "#445566"',
+    )
     ts = build_transition_system(m, ManhattanDistance())
     assert ts.states == ((0, 1), (1, 1), (6, 6), (3, 1))
     assert ts.labels[(0, 1)] == frozenset() and ts.labels[(6, 6)] == {"b"}
@@ -120,15 +135,22 @@ def test_transition_system_weights():
 
 def _buchi(edges, initial, accepting, props=("a", "b")):
     states = tuple(sorted({e[0] for e in edges} | {e[2] for e in edges} | set(initial)))
-    es = tuple(Edge(s, Guard((Cube(frozenset(pos), frozenset(neg)),)), d) for s, (pos, neg), d in edges)
-    return Buchi(props=props, states=states, initial=tuple(initial), accepting=frozenset(accepting), edges=es)
+    es = tuple(
+        Edge(s, Guard((Cube(frozenset(pos), frozenset(neg)),)), d) for s, (pos, neg), d in edges
+    )
+    return Buchi(
+        props=props, states=states, initial=tuple(initial), accepting=frozenset(accepting), edges=es
+    )
 
 
 def test_accepting_states_off_cycles_are_pruned_and_unsat_raised():
     m = mission(formula="a")
     # accepting "acc" is reached on reading b and has no way back to itself
-    b = _buchi([("i", ((), ()), "i"), ("i", (("b",), ()), "acc"), ("acc", (("a",), ()), "dead")],
-               ["i"], ["acc"])
+    b = _buchi(
+        [("i", ((), ()), "i"), ("i", (("b",), ()), "acc"), ("acc", (("a",), ()), "dead")],
+        ["i"],
+        ["acc"],
+    )
     ts = build_transition_system(m, ManhattanDistance())
     g = build_global_product(ts, b)
     assert any(s[1] == "acc" for s in g.accepting)
@@ -149,8 +171,16 @@ def test_fd_is_distance_to_accepting_cycle():
 
 def paper_buchi_like():
     # []<> b: stay in "w" until b, "acc" after b
-    return _buchi([("w", ((), ("b",)), "w"), ("w", (("b",), ()), "acc"), ("acc", ((), ("b",)), "w"),
-                   ("acc", (("b",), ()), "acc")], ["w"], ["acc"])
+    return _buchi(
+        [
+            ("w", ((), ("b",)), "w"),
+            ("w", (("b",), ()), "acc"),
+            ("acc", ((), ("b",)), "w"),
+            ("acc", (("b",), ()), "acc"),
+        ],
+        ["w"],
+        ["acc"],
+    )
 
 
 def test_unsatisfiable_names_propositions_that_label_no_cell():
@@ -188,7 +218,9 @@ def test_window_is_clipped_and_ring_is_outer_ring_within_grid():
 
 # ------------------------------------------------------------------------ local search
 def _search(center, target, labels=None, present=(), unknown=()):
-    w = build_window(center, (5, 5), (10, 10), frozenset({target}), labels or {}, frozenset(unknown))
+    w = build_window(
+        center, (5, 5), (10, 10), frozenset({target}), labels or {}, frozenset(unknown)
+    )
     u = build_local_system(w, (99, 99), target)
     text = local_formula(frozenset(present), {"assist": 0, "extinguish": 1}, ["unsafe"])
     return search_local_product(u, DfaTables(local_dfa_from_text(text)))
@@ -212,9 +244,13 @@ def test_search_respects_avoid_and_priority():
 
 # ------------------------------------------------------------------------ controller
 def test_decide_is_deterministic_under_replay():
-    m = mission(w=10, h=10, static='a = [[1, 1]]\nb = [[8, 8]]',
-                extra='[[dynamic]]\nrequest = "unsafe"\ncells = [[3, 3], [4, 4], [5, 5], [2, 6]]\n'
-                      '[[dynamic]]\nrequest = "assist"\ncells = [[6, 2]]\nappear = { at_step = 3 }')
+    m = mission(
+        w=10,
+        h=10,
+        static="a = [[1, 1]]\nb = [[8, 8]]",
+        extra='[[dynamic]]\nrequest = "unsafe"\ncells = [[3, 3], [4, 4], [5, 5], [2, 6]]\n'
+        '[[dynamic]]\nrequest = "assist"\ncells = [[6, 2]]\nappear = { at_step = 3 }',
+    )
     run = run_grid(m, "adaptive", 80)
     ctl = RecedingHorizonController(m, "adaptive")
     replay = [ctl.decide(d.cell, s) for d, s in zip(run.decisions, run.sensed, strict=True)]
@@ -222,7 +258,7 @@ def test_decide_is_deterministic_under_replay():
 
 
 def test_unknown_cells_are_avoided_and_missing_cells_are_unknown():
-    m = mission(w=7, h=1, static='a = [[0, 0]]\nb = [[6, 0]]', start="[3, 0]", sy=3)
+    m = mission(w=7, h=1, static="a = [[0, 0]]\nb = [[6, 0]]", start="[3, 0]", sy=3)
     free = {(x, 0): "free" for x in range(1, 6)}
     d = RecedingHorizonController(m, "manhattan").decide((3, 0), free)
     assert d.status == "ok" and d.next_cell == (2, 0)  # towards a (file order wins the tie)
@@ -232,7 +268,7 @@ def test_unknown_cells_are_avoided_and_missing_cells_are_unknown():
     assert d.status == "ok" and d.next_cell == (3, 0)
     # away from the states of T (where staying is always possible): with (2,0) and (4,0)
     # missing from the sensed map, both ring cells are cut off -> aborted
-    m2 = mission(w=9, h=1, static='a = [[0, 0]]\nb = [[8, 0]]', start="[0, 0]", sy=3)
+    m2 = mission(w=9, h=1, static="a = [[0, 0]]\nb = [[8, 0]]", start="[0, 0]", sy=3)
     d = RecedingHorizonController(m2, "manhattan").decide((3, 0), {(1, 0): "free", (5, 0): "free"})
     assert d.status == "aborted" and "[3, 0]" in d.reason and d.next_cell == (3, 0)
     assert d.d_star == float("inf")
@@ -284,7 +320,9 @@ def test_request_at_the_window_edge_paper_flips_adaptive_commits():
     # by stepping south, where it is out of sight: the paper's planner flips back north
     m = parse_mission(FLICKER)
     paper = run_grid(m, "manhattan", 100)
-    assert paper.decisions[-1].status == "stuck" and not any(r == "assist" for _, r in paper.serviced)
+    assert paper.decisions[-1].status == "stuck" and not any(
+        r == "assist" for _, r in paper.serviced
+    )
     adaptive = run_grid(m, "adaptive", 100)
     assert all(d.status == "ok" for d in adaptive.decisions) and len(adaptive.decisions) == 100
     assert any(r == "assist" for _, r in adaptive.serviced)

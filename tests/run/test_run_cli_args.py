@@ -36,14 +36,34 @@ def mission_file(tmp_path: Path) -> Path:
         (["--mocap", "natnet://10.0.0.2"], "--mocap is for a real flight"),
         (["--autopilot", "udpin://0.0.0.0:14540"], "--autopilot needs --mocap"),
         (["--autopilot", "udp:1.2.3.4", "--mocap", "zenoh"], "autopilot URL"),
-        (["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "vicon://x"], "expected natnet://HOST or zenoh"),
-        (["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh", "--speed", "5"], "--speed is for the SITL"),
+        (
+            ["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "vicon://x"],
+            "expected natnet://HOST or zenoh",
+        ),
+        (
+            ["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh", "--speed", "5"],
+            "--speed is for the SITL",
+        ),
         (["--frame-every", "-1"], "--frame-every"),
         (["--zenoh-listen", "localhost"], "expected a locator"),
         (["--camera", "0"], "--camera is for a real flight"),
-        (["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh", "--camera", "0"], "--camera needs --camera-intrinsics"),
-        (["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh", "--camera", "0", "--camera-intrinsics", "1,2"],
-         "--camera-intrinsics"),
+        (
+            ["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh", "--camera", "0"],
+            "--camera needs --camera-intrinsics",
+        ),
+        (
+            [
+                "--autopilot",
+                "udpin://0.0.0.0:14540",
+                "--mocap",
+                "zenoh",
+                "--camera",
+                "0",
+                "--camera-intrinsics",
+                "1,2",
+            ],
+            "--camera-intrinsics",
+        ),
         (["--camera-intrinsics", "100,100,160,120"], "go with --camera SOURCE"),
     ],
 )
@@ -54,8 +74,15 @@ def test_inconsistent_options(mission_file: Path, extra: list[str], message: str
     assert len(err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("extra", [["--speed", "0"], ["--speed", "fast"], ["--duration-s", "-3"],
-                                   ["--sitl", "--autopilot", "udpin://0.0.0.0:1"]])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["--speed", "0"],
+        ["--speed", "fast"],
+        ["--duration-s", "-3"],
+        ["--sitl", "--autopilot", "udpin://0.0.0.0:1"],
+    ],
+)
 def test_argparse_errors(mission_file: Path, extra: list[str], capsys) -> None:
     assert cli_run.main([str(mission_file), *extra]) == 2
     assert "Traceback" not in capsys.readouterr().err
@@ -76,23 +103,60 @@ def test_defaults(mission_file: Path) -> None:
     args = cli_run.parse_args([str(mission_file)])
     assert args.sitl and args.speed == "1" and args.duration_s == 150.0
     assert args.record.parent == Path("runs")
-    real = cli_run.parse_args([str(mission_file), "--autopilot", "udpin://0.0.0.0:14540", "--mocap",
-                               "natnet://192.168.1.10"])
+    real = cli_run.parse_args(
+        [
+            str(mission_file),
+            "--autopilot",
+            "udpin://0.0.0.0:14540",
+            "--mocap",
+            "natnet://192.168.1.10",
+        ]
+    )
     assert not real.sitl and real.mocap == "natnet://192.168.1.10"
 
 
 def test_camera_options_become_camera_publisher_options(mission_file: Path) -> None:
-    real = cli_run.parse_args([str(mission_file), "--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh",
-                               "--camera", "/dev/video0", "--camera-intrinsics", "200,200,160,120",
-                               "--camera-size", "320x240"])
-    assert real.camera == ("--source", "/dev/video0", "--intrinsics", "200,200,160,120", "--size", "320x240")
+    real = cli_run.parse_args(
+        [
+            str(mission_file),
+            "--autopilot",
+            "udpin://0.0.0.0:14540",
+            "--mocap",
+            "zenoh",
+            "--camera",
+            "/dev/video0",
+            "--camera-intrinsics",
+            "200,200,160,120",
+            "--camera-size",
+            "320x240",
+        ]
+    )
+    assert real.camera == (
+        "--source",
+        "/dev/video0",
+        "--intrinsics",
+        "200,200,160,120",
+        "--size",
+        "320x240",
+    )
     assert cli_run.parse_args([str(mission_file)]).camera == ()
 
 
 def test_natnet_url_becomes_bridge_options() -> None:
     assert cli_run.natnet_bridge_args("natnet://192.168.1.10") == ["--server", "192.168.1.10"]
-    assert cli_run.natnet_bridge_args("natnet://10.0.0.2?rigid_body=3&up_axis=z&unicast=1&local=10.0.0.5") == [
-        "--server", "10.0.0.2", "--rigid-body", "3", "--up-axis", "z", "--unicast", "--local", "10.0.0.5"]
+    assert cli_run.natnet_bridge_args(
+        "natnet://10.0.0.2?rigid_body=3&up_axis=z&unicast=1&local=10.0.0.5"
+    ) == [
+        "--server",
+        "10.0.0.2",
+        "--rigid-body",
+        "3",
+        "--up-axis",
+        "z",
+        "--unicast",
+        "--local",
+        "10.0.0.5",
+    ]
     with pytest.raises(cli_run.UsageError, match="unknown parameter 'fps'"):
         cli_run.natnet_bridge_args("natnet://10.0.0.2?fps=100")
 
@@ -100,6 +164,15 @@ def test_natnet_url_becomes_bridge_options() -> None:
 def test_zenoh_connect_only_for_real_flights(mission_file: Path, capsys) -> None:
     assert cli_run.main([str(mission_file), "--zenoh-connect", "tcp/10.0.0.3:7447"]) == 2
     assert "--zenoh-connect is for a real flight" in capsys.readouterr().err
-    real = cli_run.parse_args([str(mission_file), "--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh",
-                               "--zenoh-connect", "tcp/10.0.0.3:7447"])
+    real = cli_run.parse_args(
+        [
+            str(mission_file),
+            "--autopilot",
+            "udpin://0.0.0.0:14540",
+            "--mocap",
+            "zenoh",
+            "--zenoh-connect",
+            "tcp/10.0.0.3:7447",
+        ]
+    )
     assert real.zenoh_connect == ("tcp/10.0.0.3:7447",)

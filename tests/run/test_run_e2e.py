@@ -37,7 +37,9 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _children_gone(run_dir: Path, timeout_s: float = 10.0, names: tuple[str, ...] = ("sitl", "vision")) -> list[str]:
+def _children_gone(
+    run_dir: Path, timeout_s: float = 10.0, names: tuple[str, ...] = ("sitl", "vision")
+) -> list[str]:
     manifest = json.loads((run_dir / "processes.json").read_text())
     assert {c["name"] for c in manifest} >= set(names)
     deadline = time.monotonic() + timeout_s
@@ -63,8 +65,21 @@ def _photo_upload_cycles(word: list[str]) -> int:
 def paper_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
     run_dir = tmp_path_factory.mktemp("paper_run")
     proc = subprocess.run(
-        _rhtl("run", str(PAPER), "--speed", SPEED, "--duration-s", "150", "--record", str(run_dir), "--seed", "1"),
-        capture_output=True, text=True, timeout=360,
+        _rhtl(
+            "run",
+            str(PAPER),
+            "--speed",
+            SPEED,
+            "--duration-s",
+            "150",
+            "--record",
+            str(run_dir),
+            "--seed",
+            "1",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=360,
     )
     return run_dir, proc
 
@@ -90,8 +105,14 @@ def test_paper_mission_end_to_end(paper_run) -> None:
     assert proc.stderr.count(" step ") >= 20
     # the record: MCAP with every channel, a tlog, the figure
     rec = read_recording(run_dir)
-    for channel in ("rhtl/quad/mocap/pose", "rhtl/quad/vision/observation", "rhtl/quad/planner/decision",
-                    "rhtl/quad/camera/frame", "rhtl/quad/flight/setpoint", "rhtl/sim/floor"):
+    for channel in (
+        "rhtl/quad/mocap/pose",
+        "rhtl/quad/vision/observation",
+        "rhtl/quad/planner/decision",
+        "rhtl/quad/camera/frame",
+        "rhtl/quad/flight/setpoint",
+        "rhtl/sim/floor",
+    ):
         assert rec.topics.get(channel, 0) > 0, (channel, rec.topics)
     assert len(rec.decisions) == summary["decisions"]
     assert (run_dir / "flight.tlog").stat().st_size > 10_000
@@ -117,7 +138,9 @@ def test_assist_served_first_whenever_both_sensed(paper_run) -> None:
 
 def test_replay_reproduces_the_flight(paper_run) -> None:
     run_dir, _ = paper_run
-    proc = subprocess.run(_rhtl("replay", str(run_dir), "--plot"), capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        _rhtl("replay", str(run_dir), "--plot"), capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert report["ok"] and report["reproduced"] == report["decisions"] > 50
@@ -128,7 +151,9 @@ def test_ctrl_c_lands_and_leaves_no_orphans(tmp_path: Path) -> None:
     run_dir = tmp_path / "interrupted"
     proc = subprocess.Popen(
         _rhtl("run", str(PAPER), "--speed", SPEED, "--duration-s", "150", "--record", str(run_dir)),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         assert proc.stderr is not None
@@ -158,10 +183,26 @@ def test_real_autopilot_wiring_against_the_sitl(sitl, tmp_path: Path) -> None:
 
     run_dir = tmp_path / "real"
     proc = subprocess.run(
-        _rhtl("run", str(PAPER), "--autopilot", sitl.mavlink_client_url, "--mocap", "zenoh",
-              "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--zenoh-connect", sitl.zenoh_endpoint,
-              "--duration-s", "10", "--record", str(run_dir), "--no-plot"),
-        capture_output=True, text=True, timeout=180,
+        _rhtl(
+            "run",
+            str(PAPER),
+            "--autopilot",
+            sitl.mavlink_client_url,
+            "--mocap",
+            "zenoh",
+            "--zenoh-listen",
+            f"tcp/127.0.0.1:{free_tcp_port()}",
+            "--zenoh-connect",
+            sitl.zenoh_endpoint,
+            "--duration-s",
+            "10",
+            "--record",
+            str(run_dir),
+            "--no-plot",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=180,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())

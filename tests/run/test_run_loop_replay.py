@@ -80,7 +80,9 @@ class ShuttleController:
         target = assists[0] if assists else self.goals[self.goal]
         options = [(cell[0] + dx, cell[1] + dy) for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))]
         options = [c for c in options if c in sensed and sensed[c] not in ("unsafe", "unknown")]
-        best = min(options, key=lambda c: (abs(c[0] - target[0]) + abs(c[1] - target[1]) + self.bias, c))
+        best = min(
+            options, key=lambda c: (abs(c[0] - target[0]) + abs(c[1] - target[1]) + self.bias, c)
+        )
         d = abs(best[0] - target[0]) + abs(best[1] - target[1])
         return FakeDecision(cell, best, target, float(d), "ok", "", tuple(serviced))
 
@@ -92,7 +94,13 @@ class FakeWorld:
     only the runner's service latch lets the planner count it."""
 
     def __init__(self, mission, clock, poses, observations, recorder) -> None:
-        self.mission, self.clock, self.poses, self.obs, self.recorder = mission, clock, poses, observations, recorder
+        self.mission, self.clock, self.poses, self.obs, self.recorder = (
+            mission,
+            clock,
+            poses,
+            observations,
+            recorder,
+        )
         self.truth = {c: d.request for d in mission.dynamic for c in d.cells}
         self.cell = mission.vehicle.start
         self.seq = 0
@@ -104,11 +112,15 @@ class FakeWorld:
         t = self.clock.now_s()
         g = self.mission.grid
         x, y = g.center_enu_m(self.cell)
-        pose = MocapPose(t_s=t, pos_enu_m=(x + 0.01 * self.seq % 3, y, 1.0), quat_enu_flu_wxyz=(1, 0, 0, 0))
+        pose = MocapPose(
+            t_s=t, pos_enu_m=(x + 0.01 * self.seq % 3, y, 1.0), quat_enu_flu_wxyz=(1, 0, 0, 0)
+        )
         self.poses.on_pose(pose)
         self.recorder.write_pose(pose)
-        cells = tuple(CellObservation(c, self.truth.get(c, "free"), 0.95)
-                      for c in window_cells(g, self.cell, self.mission.vehicle.sensing))
+        cells = tuple(
+            CellObservation(c, self.truth.get(c, "free"), 0.95)
+            for c in window_cells(g, self.cell, self.mission.vehicle.sensing)
+        )
         obs = Observation(t_s=t, frame_seq=self.seq, vehicle_cell=self.cell, cells=cells)
         self.seq += 1
         self.obs.on_observation(obs)
@@ -143,8 +155,16 @@ def _fly(tmp_path: Path, mission, duration_s: float = 25.0):
     recorder.add_metadata("run", {"heuristic": "adaptive"})
     poses, obs = PoseTracker(mission.grid), ObservationBuffer()
     world = FakeWorld(mission, clock, poses, obs, recorder)
-    runner = MissionRunner(mission, ShuttleController(mission), world, poses, obs, clock, duration_s=duration_s,
-                           on_decision=recorder.write_decision)
+    runner = MissionRunner(
+        mission,
+        ShuttleController(mission),
+        world,
+        poses,
+        obs,
+        clock,
+        duration_s=duration_s,
+        on_decision=recorder.write_decision,
+    )
     result = runner.run()
     recorder.close()
     return result, world
@@ -152,8 +172,16 @@ def _fly(tmp_path: Path, mission, duration_s: float = 25.0):
 
 def test_window_and_sensing_rules(mission) -> None:
     assert window_cells(mission.grid, (0, 0), (3, 3)) == [(0, 0), (1, 0), (0, 1), (1, 1)]
-    obs = Observation(1.0, 0, (0, 2), (CellObservation((0, 2), "photo", 1.0), CellObservation((1, 2), "fire", 1.0),
-                                       CellObservation((1, 1), "assist", 1.0)))
+    obs = Observation(
+        1.0,
+        0,
+        (0, 2),
+        (
+            CellObservation((0, 2), "photo", 1.0),
+            CellObservation((1, 2), "fire", 1.0),
+            CellObservation((1, 1), "assist", 1.0),
+        ),
+    )
     sensed = sensed_window(mission, (0, 2), obs)
     assert sensed[(0, 2)] == "free"  # static colour is not a dynamic request
     assert sensed[(1, 2)] == "unknown"  # not a request of this mission
@@ -192,7 +220,9 @@ def test_replay_reports_a_different_controller(tmp_path: Path, mission) -> None:
         def decide(self, cell, sensed):
             d = super().decide(cell, sensed)
             if cell == (4, 2):  # a different choice at one cell
-                return FakeDecision(d.cell, (4, 3), d.target_cell, d.d_star, d.status, d.reason, d.serviced)
+                return FakeDecision(
+                    d.cell, (4, 3), d.target_cell, d.d_star, d.status, d.reason, d.serviced
+                )
             return d
 
     report = cli_replay.replay_decisions(mission, rec, Detour(mission))
@@ -222,8 +252,12 @@ def test_replay_cli_with_tampered_observation(tmp_path: Path, mission, capsys) -
         w.write_pose(p)
     for o in rec.observations:
         if o.frame_seq == 3:
-            o = Observation(o.t_s, o.frame_seq, o.vehicle_cell,
-                            tuple(CellObservation(c.cell, "unsafe", 1.0) for c in o.cells))
+            o = Observation(
+                o.t_s,
+                o.frame_seq,
+                o.vehicle_cell,
+                tuple(CellObservation(c.cell, "unsafe", 1.0) for c in o.cells),
+            )
         w.write_observation(o)
     for d in rec.decisions:
         w.write_decision(d)

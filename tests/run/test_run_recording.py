@@ -37,7 +37,9 @@ def sessions():
 
 
 def _pose(i: int) -> MocapPose:
-    return MocapPose(t_s=0.01 * i, pos_enu_m=(0.1 * i, 0.2, 1.2), quat_enu_flu_wxyz=(1.0, 0.0, 0.0, 0.0), seq=i)
+    return MocapPose(
+        t_s=0.01 * i, pos_enu_m=(0.1 * i, 0.2, 1.2), quat_enu_flu_wxyz=(1.0, 0.0, 0.0, 0.0), seq=i
+    )
 
 
 def test_round_trip_over_zenoh(tmp_path: Path, sessions) -> None:
@@ -55,7 +57,9 @@ def test_round_trip_over_zenoh(tmp_path: Path, sessions) -> None:
     for i in range(1, 21):
         pub.put(keys.mocap_pose(), _pose(i).to_bytes())
     obs = Observation(
-        t_s=5.5, frame_seq=7, vehicle_cell=(3, 1),
+        t_s=5.5,
+        frame_seq=7,
+        vehicle_cell=(3, 1),
         cells=(CellObservation((3, 2), "free", 0.99), CellObservation((4, 2), "unsafe", 0.8)),
     )
     pub.put(keys.vision_observation(), obs.to_bytes())
@@ -65,8 +69,13 @@ def test_round_trip_over_zenoh(tmp_path: Path, sessions) -> None:
     rng = np.random.default_rng(0)
     for i in range(9):
         img = rng.integers(0, 255, (24, 32, 3), dtype=np.uint8)
-        pub.put(keys.camera_frame(), CameraFrame(t_s=5.0 + i / 30, seq=i, intrinsics=k, image_bgr=img).to_bytes())
-    recorder.write_decision({"step": 0, "t_s": 6.0, "cell": [3, 1], "next_cell": [3, 2], "status": "ok"})
+        pub.put(
+            keys.camera_frame(),
+            CameraFrame(t_s=5.0 + i / 30, seq=i, intrinsics=k, image_bgr=img).to_bytes(),
+        )
+    recorder.write_decision(
+        {"step": 0, "t_s": 6.0, "cell": [3, 1], "next_cell": [3, 2], "status": "ok"}
+    )
     recorder.attach(rec.MISSION_ATTACHMENT, b"name = 'x'\n")
     recorder.add_metadata("run", {"speed": "5"})
     assert recorder.wait_for_count(rec.MOCAP_TOPIC, base + 20, 10)
@@ -115,8 +124,12 @@ def test_unreadable_recording_is_a_clear_error(tmp_path: Path) -> None:
 
 
 def test_hand_written_pose_json_matches_the_schema_layout() -> None:
-    p = MocapPose(t_s=12.345678901, pos_enu_m=(1.2345678, -0.000123, 1.19999),
-                  quat_enu_flu_wxyz=(0.99999, 0.001, -0.002, 0.7071), seq=42)
+    p = MocapPose(
+        t_s=12.345678901,
+        pos_enu_m=(1.2345678, -0.000123, 1.19999),
+        quat_enu_flu_wxyz=(0.99999, 0.001, -0.002, 0.7071),
+        seq=42,
+    )
     doc = json.loads(rec.pose_json_bytes(p))
     assert doc == rec.pose_to_json(p)
     assert rec.pose_from_json(doc) == p

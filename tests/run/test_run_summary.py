@@ -70,8 +70,14 @@ def test_distance_to_cell(mission) -> None:
 
 def test_track_entering_an_avoid_cell_is_a_violation(mission) -> None:
     timeline = AvoidTimeline(times_s=(0.0,), cells=(frozenset({(2, 2)}),))
-    track = [_p(0.0, 0.5, 2.5), _p(1.0, 1.8, 2.5), _p(2.0, 2.2, 2.5), _p(2.1, 2.3, 2.5), _p(3.0, 1.5, 2.5),
-             _p(4.0, 2.1, 2.4)]
+    track = [
+        _p(0.0, 0.5, 2.5),
+        _p(1.0, 1.8, 2.5),
+        _p(2.0, 2.2, 2.5),
+        _p(2.1, 2.3, 2.5),
+        _p(3.0, 1.5, 2.5),
+        _p(4.0, 2.1, 2.4),
+    ]
     violations, min_d = track_safety(mission.grid, track, timeline)
     assert violations == [{"cell": [2, 2], "t_s": 2.0}, {"cell": [2, 2], "t_s": 4.0}]
     assert min_d == 0.0
@@ -110,14 +116,36 @@ def test_percentiles() -> None:
 
 
 def test_summary_fields(mission) -> None:
-    served = [Served("photo", (0, 0), 1.0), Served("assist", (3, 0), 4.0), Served("upload", (5, 5), 9.0)]
+    served = [
+        Served("photo", (0, 0), 1.0),
+        Served("assist", (3, 0), 4.0),
+        Served("upload", (5, 5), 9.0),
+    ]
     doc = build_summary(
-        mission=mission, served=served, visited=[Visit((0, 0), 1.0), Visit((1, 0), 2.0)],
-        track=[_p(1.0, 0.5, 0.5)], timeline=AvoidTimeline((0.0,), (frozenset({(2, 2)}),)),
-        planner_ms=[0.5, 0.7], setpoint_hz=50.0, failsafes=[], wall_s=3.0, sim_s=9.0, status="ok",
+        mission=mission,
+        served=served,
+        visited=[Visit((0, 0), 1.0), Visit((1, 0), 2.0)],
+        track=[_p(1.0, 0.5, 0.5)],
+        timeline=AvoidTimeline((0.0,), (frozenset({(2, 2)}),)),
+        planner_ms=[0.5, 0.7],
+        setpoint_hz=50.0,
+        failsafes=[],
+        wall_s=3.0,
+        sim_s=9.0,
+        status="ok",
     )
-    for key in ("served", "static_word", "visited", "violations", "min_distance_to_avoid_m", "planner_ms",
-                "setpoint_hz", "failsafes", "wall_s", "sim_s"):
+    for key in (
+        "served",
+        "static_word",
+        "visited",
+        "violations",
+        "min_distance_to_avoid_m",
+        "planner_ms",
+        "setpoint_hz",
+        "failsafes",
+        "wall_s",
+        "sim_s",
+    ):
         assert key in doc
     assert doc["static_word"] == ["photo", "upload"]
     assert doc["served"][1] == {"request": "assist", "cell": [3, 0], "t_s": 4.0}

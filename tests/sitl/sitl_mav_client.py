@@ -22,7 +22,9 @@ VELOCITY_YAW = 2503
 
 class MavClient:
     def __init__(self, url: str, signing_key: bytes | None = None, dialect: str = "common") -> None:
-        self.conn = mavutil.mavlink_connection(url, source_system=245, source_component=190, dialect=dialect)
+        self.conn = mavutil.mavlink_connection(
+            url, source_system=245, source_component=190, dialect=dialect
+        )
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
         self._cond = threading.Condition()
@@ -88,17 +90,36 @@ class MavClient:
             n = len(self.acks)
         self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
         ack = self.wait(
-            lambda: next((a for a in self.acks[n:] if a.command == cmd), None), timeout_s, f"COMMAND_ACK {cmd}"
+            lambda: next((a for a in self.acks[n:] if a.command == cmd), None),
+            timeout_s,
+            f"COMMAND_ACK {cmd}",
         )
         return int(ack.result)
 
     def set_mode_px4(self, mode: tuple[int, int]) -> int:
         return self.command(176, 1, mode[0], mode[1])
 
-    def velocity_ned(self, vx: float, vy: float, vz: float, yaw_rad: float | None = None, frame: int = 1) -> None:
+    def velocity_ned(
+        self, vx: float, vy: float, vz: float, yaw_rad: float | None = None, frame: int = 1
+    ) -> None:
         mask = VELOCITY_ONLY if yaw_rad is None else VELOCITY_YAW
         self.conn.mav.set_position_target_local_ned_send(
-            int(self.sim_time_s * 1000), 1, 1, frame, mask, 0, 0, 0, vx, vy, vz, 0, 0, 0, yaw_rad or 0.0, 0
+            int(self.sim_time_s * 1000),
+            1,
+            1,
+            frame,
+            mask,
+            0,
+            0,
+            0,
+            vx,
+            vy,
+            vz,
+            0,
+            0,
+            0,
+            yaw_rad or 0.0,
+            0,
         )
 
     def local_position(self) -> Any:

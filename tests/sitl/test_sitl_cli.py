@@ -15,7 +15,10 @@ from sitl.testing import free_tcp_port, start_sitl
 
 def _run(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "rhtl.cli", "sitl", *args], capture_output=True, text=True, timeout=timeout
+        [sys.executable, "-m", "rhtl.cli", "sitl", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
 
 
@@ -39,18 +42,40 @@ def test_bad_input_is_one_line_and_status_2(args, needle):
 
 
 def test_at_step_trigger_is_refused(tmp_path):
-    text = PAPER_MISSION.read_text(encoding="utf-8") + '\n[[dynamic]]\nrequest = "assist"\ncells = [[1, 1]]\nappear = { at_step = 3 }\n'
+    text = (
+        PAPER_MISSION.read_text(encoding="utf-8")
+        + '\n[[dynamic]]\nrequest = "assist"\ncells = [[1, 1]]\nappear = { at_step = 3 }\n'
+    )
     mission = tmp_path / "at_step.toml"
     mission.write_text(text, encoding="utf-8")
-    r = _run(str(mission), "--no-camera", "--gcs", "none", "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}")
+    r = _run(
+        str(mission),
+        "--no-camera",
+        "--gcs",
+        "none",
+        "--zenoh-listen",
+        f"tcp/127.0.0.1:{free_tcp_port()}",
+    )
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "at_step" in r.stderr
 
 
 def test_duration_run_prints_one_ready_line_and_exits_0():
     port = free_tcp_port()
-    r = _run(str(PAPER_MISSION), "--speed", "max", "--duration", "5", "--no-camera", "--gcs", "none",
-             "--mavlink", "udpout:127.0.0.1:9", "--zenoh-listen", f"tcp/127.0.0.1:{port}")
+    r = _run(
+        str(PAPER_MISSION),
+        "--speed",
+        "max",
+        "--duration",
+        "5",
+        "--no-camera",
+        "--gcs",
+        "none",
+        "--mavlink",
+        "udpout:127.0.0.1:9",
+        "--zenoh-listen",
+        f"tcp/127.0.0.1:{port}",
+    )
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
     assert len(lines) == 1
@@ -73,6 +98,13 @@ def test_busy_zenoh_port_is_status_1():
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        r = _run(str(PAPER_MISSION), "--no-camera", "--gcs", "none", "--zenoh-listen", f"tcp/127.0.0.1:{port}")
+        r = _run(
+            str(PAPER_MISSION),
+            "--no-camera",
+            "--gcs",
+            "none",
+            "--zenoh-listen",
+            f"tcp/127.0.0.1:{port}",
+        )
     assert r.returncode == 1 and r.stdout == ""
     assert len(r.stderr.strip().splitlines()) == 1 and "zenoh" in r.stderr

@@ -19,11 +19,20 @@ DT = 1.0 / 250.0
 def _fly(vehicle, controller, target, seconds):
     log = []
     for _ in range(round(seconds / DT)):
-        cmd = controller.rotor_commands_n(vehicle.state, target, DT, integrate=not vehicle.state.on_ground)
+        cmd = controller.rotor_commands_n(
+            vehicle.state, target, DT, integrate=not vehicle.state.on_ground
+        )
         vehicle.set_rotor_commands(cmd)
         vehicle.step(DT)
         s = vehicle.state
-        log.append((s.pos_enu_m.copy(), s.vel_enu_mps.copy(), s.rotor_thrust_n.copy(), s.q_enu_flu_wxyz.copy()))
+        log.append(
+            (
+                s.pos_enu_m.copy(),
+                s.vel_enu_mps.copy(),
+                s.rotor_thrust_n.copy(),
+                s.q_enu_flu_wxyz.copy(),
+            )
+        )
     return log
 
 
@@ -91,7 +100,9 @@ def test_motor_lag_is_first_order():
     steps = round(p.motor_tau_s / DT)
     for _ in range(steps):
         v.step(DT)
-    assert v.state.rotor_thrust_n[0] == pytest.approx(5.0 * (1 - math.exp(-steps * DT / p.motor_tau_s)), rel=1e-9)
+    assert v.state.rotor_thrust_n[0] == pytest.approx(
+        5.0 * (1 - math.exp(-steps * DT / p.motor_tau_s)), rel=1e-9
+    )
 
 
 def test_mixer_keeps_collective_when_saturated():
@@ -125,7 +136,9 @@ def _simulate(seed: int):
 
     sim = Simulation(
         load_mission(PAPER_MISSION),
-        SitlOptions(mavlink=UdpUrl("udpout", "127.0.0.1", 9), gcs=None, camera=False, seed=seed, speed=None),
+        SitlOptions(
+            mavlink=UdpUrl("udpout", "127.0.0.1", 9), gcs=None, camera=False, seed=seed, speed=None
+        ),
         None,
     )
     try:

@@ -34,7 +34,11 @@ async def _fly_square(url: str) -> dict:
         await sdk.add_any_connection(url)
         system = await sdk.first_autopilot(timeout_s=10.0)
         assert system is not None, "no autopilot discovered"
-        action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), TelemetryAsync(system)
+        action, offboard, telemetry = (
+            ActionAsync(system),
+            OffboardAsync(system),
+            TelemetryAsync(system),
+        )
 
         async def healthy():
             h = await telemetry.health()
@@ -102,4 +106,10 @@ def test_mavsdk_arm_takeoff_offboard_square_land(sitl):
     truth = sitl.truth()
     assert truth["on_ground"] and not truth["armed"]
     # mocap/ENU truth agrees with MAVLink NED: the square ended where it started (east, north)
-    assert math.hypot(truth["pos_enu_m"][0] - truth["start_enu_m"][0], truth["pos_enu_m"][1] - truth["start_enu_m"][1]) < 0.3
+    assert (
+        math.hypot(
+            truth["pos_enu_m"][0] - truth["start_enu_m"][0],
+            truth["pos_enu_m"][1] - truth["start_enu_m"][1],
+        )
+        < 0.3
+    )

@@ -33,15 +33,23 @@ def test_every_command_is_acknowledged(sitl, client):
     assert client.command(183, 1, 1500) == 3  # DO_SET_SERVO: MAV_RESULT_UNSUPPORTED
     assert client.command(512, 148) == 0  # REQUEST_MESSAGE AUTOPILOT_VERSION: ACCEPTED
     av = client.wait(lambda: client.latest.get("AUTOPILOT_VERSION"), 3.0, "AUTOPILOT_VERSION")
-    assert av.capabilities & 8192 and av.capabilities & 128  # MAVLINK2, SET_POSITION_TARGET_LOCAL_NED
+    assert (
+        av.capabilities & 8192 and av.capabilities & 128
+    )  # MAVLINK2, SET_POSITION_TARGET_LOCAL_NED
     assert client.command(512, 9999) == 3  # no such message
     assert client.command(400, 0) == 0  # disarm while disarmed: accepted, nothing to do
-    assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 1  # takeoff disarmed: TEMP. REJECTED
+    assert (
+        client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 1
+    )  # takeoff disarmed: TEMP. REJECTED
     assert client.command(176, 1, 1, 0) == 3  # MANUAL is not emulated: UNSUPPORTED
     # COMMAND_INT is answered too
     n = len(client.acks)
     client.conn.mav.command_int_send(1, 1, 0, 512, 0, 0, 242, 0, 0, 0, 0, 0, 0)
-    ack = client.wait(lambda: next((a for a in client.acks[n:] if a.command == 512), None), 3.0, "ACK to COMMAND_INT")
+    ack = client.wait(
+        lambda: next((a for a in client.acks[n:] if a.command == 512), None),
+        3.0,
+        "ACK to COMMAND_INT",
+    )
     assert ack.result == 0
     client.wait(lambda: client.latest.get("HOME_POSITION"), 3.0, "HOME_POSITION")
     client.conn.mav.mission_request_list_send(1, 1)
@@ -75,7 +83,11 @@ def test_set_message_interval_and_timesync(sitl, client):
     assert t_first >= 0
     # TIMESYNC: the SITL answers with its (simulated) time in ns
     client.conn.mav.timesync_send(0, 123456789)
-    ts = client.wait(lambda: (m := client.latest.get("TIMESYNC")) and m.ts1 == 123456789 and m, 3.0, "TIMESYNC reply")
+    ts = client.wait(
+        lambda: (m := client.latest.get("TIMESYNC")) and m.ts1 == 123456789 and m,
+        3.0,
+        "TIMESYNC reply",
+    )
     assert abs(ts.tc1 / 1e9 - client.sim_time_s) < 0.5
 
 
@@ -86,7 +98,11 @@ def test_params_and_takeoff_altitude(sitl, client):
     assert pv.param_count >= 5
     client.conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 2.0, 9)
     client.wait(
-        lambda: (m := client.latest.get("PARAM_VALUE")) and m.param_id == "MIS_TAKEOFF_ALT" and m.param_value == 2.0,
+        lambda: (
+            (m := client.latest.get("PARAM_VALUE"))
+            and m.param_id == "MIS_TAKEOFF_ALT"
+            and m.param_value == 2.0
+        ),
         3.0,
         "MIS_TAKEOFF_ALT echo",
     )
@@ -96,7 +112,9 @@ def test_params_and_takeoff_altitude(sitl, client):
     client.wait(lambda: client.px4_mode == LOITER, 5 * WALL + 3, "LOITER")
     assert client.altitude_m() == pytest.approx(2.0, abs=0.1)
     gp = client.latest["GLOBAL_POSITION_INT"]
-    assert gp.lat == pytest.approx(42.3505e7, abs=20) and gp.lon == pytest.approx(-71.1054e7, abs=20)
+    assert gp.lat == pytest.approx(42.3505e7, abs=20) and gp.lon == pytest.approx(
+        -71.1054e7, abs=20
+    )
     assert gp.relative_alt == pytest.approx(2000, abs=100)
     assert gp.alt == pytest.approx(12000, abs=100)  # origin 10 m AMSL
     assert client.command(21) == 0
@@ -107,13 +125,19 @@ def test_px4_takeoff_altitude_is_amsl(sitl, client):
     home = client.wait(lambda: client.latest.get("HOME_POSITION"), 5.0, "HOME_POSITION")
     home_amsl_m = home.altitude / 1000.0  # 10 m: the floor of the lab
     assert client.command(400, 1) == 0
-    assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, home_amsl_m - 5.0) == 2  # below home: DENIED
+    assert (
+        client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, home_amsl_m - 5.0) == 2
+    )  # below home: DENIED
     assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, home_amsl_m + 1.5) == 0
-    client.wait(lambda: client.px4_mode == LOITER and client.altitude_m() > 1.4, 10 * WALL + 5, "1.5 m")
+    client.wait(
+        lambda: client.px4_mode == LOITER and client.altitude_m() > 1.4, 10 * WALL + 5, "1.5 m"
+    )
     assert client.altitude_m() == pytest.approx(1.5, abs=0.08)
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": ["--signing-key", "rhtl-test-key"]}], indirect=True)
+@pytest.mark.parametrize(
+    "sitl", [{"speed": SPEED, "extra_args": ["--signing-key", "rhtl-test-key"]}], indirect=True
+)
 def test_signing_refuses_unsigned_arm(sitl):
     key = hashlib.sha256(b"rhtl-test-key").digest()
     unsigned = _client(sitl)  # heartbeats are accepted unsigned, telemetry flows
@@ -122,7 +146,9 @@ def test_signing_refuses_unsigned_arm(sitl):
             unsigned.command(400, 1, timeout_s=1.5)
         assert not unsigned.armed
         assert sitl.control({"op": "stats"})["rejected_unsigned"] >= 1
-        assert unsigned.latest["HEARTBEAT"].get_header().incompat_flags & 1  # the vehicle signs what it sends
+        assert (
+            unsigned.latest["HEARTBEAT"].get_header().incompat_flags & 1
+        )  # the vehicle signs what it sends
     finally:
         unsigned.close()
     signed = _client(sitl, signing_key=key)
@@ -147,7 +173,9 @@ def test_external_vision_timeout_lands(sitl, client, message):
         t_us = int(client.sim_time_s * 1e6)
         if message == "ODOMETRY":  # MAV_FRAME_LOCAL_FRD (20) pose of MAV_FRAME_BODY_FRD (12)
             nan9 = [math.nan] * 21
-            client.conn.mav.odometry_send(t_us, 20, 12, x, y, z, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, nan9, nan9)
+            client.conn.mav.odometry_send(
+                t_us, 20, 12, x, y, z, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, nan9, nan9
+            )
         else:
             client.conn.mav.vision_position_estimate_send(t_us, x, y, z, 0, 0, 0)
 
@@ -170,7 +198,11 @@ def test_external_vision_timeout_lands(sitl, client, message):
         th.join(1.0)
     t_stop = stop["last_s"]  # the (client's view of the) sim time of the last EV message
     n = len(client.texts)
-    client.wait(lambda: any("vision" in t.lower() for _, t in client.texts[n:]), 3 * WALL + 3, "EV failsafe text")
+    client.wait(
+        lambda: any("vision" in t.lower() for _, t in client.texts[n:]),
+        3 * WALL + 3,
+        "EV failsafe text",
+    )
     t_fail = next(t for t, txt in client.texts[n:] if "vision" in txt.lower())
     assert 0.35 <= t_fail - t_stop <= 0.6, (t_stop, t_fail)  # EKF2 EV timeout 400 ms
     client.wait(lambda: client.px4_mode == LAND, 3 * WALL + 2, "AUTO.LAND")
@@ -215,7 +247,9 @@ def test_ardupilot_guided_velocity_and_guid_timeout(sitl):
 def test_px4_velocity_setpoints_outside_offboard_are_ignored(sitl, client):
     assert client.command(400, 1) == 0
     assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
-    client.wait(lambda: client.px4_mode == LOITER and client.altitude_m() > 1.1, 10 * WALL + 5, "hover")
+    client.wait(
+        lambda: client.px4_mode == LOITER and client.altitude_m() > 1.1, 10 * WALL + 5, "hover"
+    )
     sp = SetpointStreamer(client, rate_hz=20 * SPEED).start()
     sp.set(1.0, 0.0, 0.0)
     try:
@@ -226,7 +260,9 @@ def test_px4_velocity_setpoints_outside_offboard_are_ignored(sitl, client):
         sp.stop()
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": ["--mavlink-latency-in-ms", "300"]}], indirect=True)
+@pytest.mark.parametrize(
+    "sitl", [{"speed": SPEED, "extra_args": ["--mavlink-latency-in-ms", "300"]}], indirect=True
+)
 def test_mavlink_fault_injection(sitl, client):
     # 300 ms (simulated) added towards the vehicle: the ACK comes ~0.3 s of sim time later
     client.wait(lambda: client.latest.get("ATTITUDE"), 3.0, "telemetry")
@@ -257,7 +293,9 @@ def test_udpin_link_and_gcs_link():
     from sitl.testing import free_udp_port, start_sitl
 
     port = free_udp_port()
-    with start_sitl(PAPER_MISSION, speed=SPEED, gcs=True, extra_args=["--mavlink", f"udpin:127.0.0.1:{port}"]) as h:
+    with start_sitl(
+        PAPER_MISSION, speed=SPEED, gcs=True, extra_args=["--mavlink", f"udpin:127.0.0.1:{port}"]
+    ) as h:
         assert h.ready["mavlink"] == f"udpin:127.0.0.1:{port}"
         api = MavClient(f"udpout:127.0.0.1:{port}")
         gcs = MavClient(f"udpin:127.0.0.1:{h.gcs_port}")

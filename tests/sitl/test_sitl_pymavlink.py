@@ -23,7 +23,9 @@ def client(sitl):
 
 def _take_off(c: MavClient) -> None:
     assert c.command(400, 1) == 0  # ARM: ACCEPTED
-    assert c.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0  # TAKEOFF to MIS_TAKEOFF_ALT
+    assert (
+        c.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
+    )  # TAKEOFF to MIS_TAKEOFF_ALT
     c.wait(lambda: c.altitude_m() > 1.1, 20 * WALL + 5, "take-off to 1.2 m")
     c.wait(lambda: c.px4_mode == LOITER, 10 * WALL + 3, "AUTO.LOITER after take-off")
 
@@ -91,7 +93,11 @@ def test_offboard_loss_falls_back_to_hold_after_one_second(sitl, client):
     sp.stop()
     t_last = client.sim_time_s
     n = len(client.texts)
-    client.wait(lambda: any("offboard" in t.lower() for _, t in client.texts[n:]), 3 * WALL + 5, "failsafe text")
+    client.wait(
+        lambda: any("offboard" in t.lower() for _, t in client.texts[n:]),
+        3 * WALL + 5,
+        "failsafe text",
+    )
     t_fail = next(t for t, txt in client.texts[n:] if "offboard" in txt.lower())
     # COM_OF_LOSS_T = 1.0 s of simulated time (telemetry resolution ~33 ms at 30 Hz)
     assert 0.85 <= t_fail - t_last <= 1.25, (t_last, t_fail)

@@ -59,11 +59,15 @@ def test_clock_and_mocap_rates(sitl, zsession):
     mocap = Collector(zsession, keys.mocap_pose(), MocapPose.from_bytes)
     w0 = time.monotonic()
     first = clock.wait(lambda xs: len(xs) >= 1, 10.0, "a clock tick")[0]
-    ticks = clock.wait(lambda xs: len(xs) > 2 and xs[-1].t_s - xs[0].t_s >= 2.0 * SPEED, 10.0, "2 s of clock")
+    ticks = clock.wait(
+        lambda xs: len(xs) > 2 and xs[-1].t_s - xs[0].t_s >= 2.0 * SPEED, 10.0, "2 s of clock"
+    )
     # --speed is kept: simulated time per wall time (first-tick latency aside); a loaded
     # machine may make it slower (the pacer slows down rather than bursting), never faster
     assert 0.5 * SPEED < (ticks[-1].t_s - first.t_s) / (time.monotonic() - w0) < 1.1 * SPEED
-    poses = mocap.wait(lambda xs: len(xs) > 2 and xs[-1].t_s - xs[0].t_s >= 2.0, 10.0, "2 s of mocap")
+    poses = mocap.wait(
+        lambda xs: len(xs) > 2 and xs[-1].t_s - xs[0].t_s >= 2.0, 10.0, "2 s of mocap"
+    )
     t_ticks = np.array([t.t_s for t in ticks])
     assert np.all(np.diff(t_ticks) > 0)
     assert len(t_ticks) / (t_ticks[-1] - t_ticks[0]) >= 200.0  # ClockTick at >= 200 Hz of sim time
@@ -91,7 +95,9 @@ def test_mocap_dropout_window_from_the_control_api(sitl, zsession):
     t = np.array([p.t_s for p in poses])
     gaps = np.diff(t)
     i = int(np.argmax(gaps))
-    assert gaps[i] == pytest.approx(1.0 + 1.0 / 120.0, abs=0.01)  # the window, one sample period wide
+    assert gaps[i] == pytest.approx(
+        1.0 + 1.0 / 120.0, abs=0.01
+    )  # the window, one sample period wide
     assert t[i] < t0 <= t[i + 1] - 1.0 + 1e-6
     assert sitl.control({"op": "stats"}, session=zsession)["faults"]["mocap_dropped"] >= 119
 
@@ -102,7 +108,9 @@ def test_camera_frames_match_the_ground_truth(sitl, zsession):
     frames = Collector(zsession, keys.camera_frame(), CameraFrame.from_bytes)
     truth_msg = floor.wait(lambda xs: len(xs) >= 1, 10.0, "floor truth")[0]
     labels = dict(truth_msg.labels)
-    assert labels[(3, 1)] == "photo" and labels[(5, 10)] == "upload"  # static requests of the paper mission
+    assert (
+        labels[(3, 1)] == "photo" and labels[(5, 10)] == "upload"
+    )  # static requests of the paper mission
     c = MavClient(sitl.pymavlink_url)
     try:
         c.heartbeat(10.0)
@@ -115,7 +123,9 @@ def test_camera_frames_match_the_ground_truth(sitl, zsession):
     n0 = len(frames.items)
     got = frames.wait(lambda xs: len(xs) >= n0 + 10, 10.0, "10 frames in hover")[n0:]
     t = np.array([f.t_s for f in got])
-    assert np.allclose(np.diff(t), 1.0 / 30.0, atol=0.0045)  # 30 Hz of sim time (on the 4 ms step grid)
+    assert np.allclose(
+        np.diff(t), 1.0 / 30.0, atol=0.0045
+    )  # 30 Hz of sim time (on the 4 ms step grid)
     f = got[-1]
     k = f.intrinsics
     assert f.image_bgr.shape == (240, 320, 3) and (k.width, k.height) == (320, 240)
@@ -131,7 +141,11 @@ def test_camera_frames_match_the_ground_truth(sitl, zsession):
     def patch(cell):
         u, v = pixel_of(*grid.center_enu_m(cell))
         assert 5 <= u < k.width - 5 and 5 <= v < k.height - 5, (cell, u, v)
-        return f.image_bgr[int(v) - 4 : int(v) + 5, int(u) - 4 : int(u) + 5].reshape(-1, 3).mean(axis=0)
+        return (
+            f.image_bgr[int(v) - 4 : int(v) + 5, int(u) - 4 : int(u) + 5]
+            .reshape(-1, 3)
+            .mean(axis=0)
+        )
 
     b, g, r = patch((3, 1))  # photo: green
     assert g > 100 and g > 2 * b and g > 2 * r
@@ -142,7 +156,11 @@ def test_camera_frames_match_the_ground_truth(sitl, zsession):
     assert pixel_of(*grid.center_enu_m((4, 1)))[1] < k.cy
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED, "camera": True, "extra_args": ["--camera-drop-rate", "0.3"]}], indirect=True)
+@pytest.mark.parametrize(
+    "sitl",
+    [{"speed": SPEED, "camera": True, "extra_args": ["--camera-drop-rate", "0.3"]}],
+    indirect=True,
+)
 def test_camera_frame_drops(sitl, zsession):
     frames = Collector(zsession, keys.camera_frame(), CameraFrame.from_bytes)
     got = frames.wait(lambda xs: len(xs) >= 40, 20.0, "40 frames")
@@ -152,4 +170,9 @@ def test_camera_frame_drops(sitl, zsession):
     # about 30 % never sent (zenoh may drop a few more stale frames on a loaded machine)
     assert 0.15 < missing / (seq[-1] - seq[0]) < 0.6
     stats = sitl.control({"op": "stats"}, session=zsession)
-    assert 0.2 < stats["faults"]["camera_dropped"] / (stats["frames_rendered"] + stats["faults"]["camera_dropped"]) < 0.4
+    assert (
+        0.2
+        < stats["faults"]["camera_dropped"]
+        / (stats["frames_rendered"] + stats["faults"]["camera_dropped"])
+        < 0.4
+    )

@@ -50,8 +50,13 @@ def test_frames_are_published_with_intrinsics_resized_and_epoch_stamped(tmp_path
 
     sub = sub_session.declare_subscriber(keys.camera_frame("testcam"), on_frame)
     try:
-        settings = CameraSettings(source=str(video), intrinsics=(40.0, 40.0, 16.0, 12.0), size=(32, 24),
-                                  rate_hz=1000.0, vehicle="testcam")
+        settings = CameraSettings(
+            source=str(video),
+            intrinsics=(40.0, 40.0, 16.0, 12.0),
+            size=(32, 24),
+            rate_hz=1000.0,
+            vehicle="testcam",
+        )
         stop = threading.Event()
         # publish the file repeatedly until the subscriber has seen six frames (connection is asynchronous)
         for _ in range(50):
@@ -65,7 +70,12 @@ def test_frames_are_published_with_intrinsics_resized_and_epoch_stamped(tmp_path
         assert done.is_set(), f"only {len(got)} frames arrived"
         f = got[0]
         assert f.image_bgr.shape == (24, 32, 3)
-        assert (f.intrinsics.fx, f.intrinsics.cx, f.intrinsics.width, f.intrinsics.height) == (40.0, 16.0, 32, 24)
+        assert (f.intrinsics.fx, f.intrinsics.cx, f.intrinsics.width, f.intrinsics.height) == (
+            40.0,
+            16.0,
+            32,
+            24,
+        )
         assert abs(f.t_s - EpochClock().now_s()) < 60.0  # UTC epoch seconds
         assert all(b.t_s >= a.t_s for a, b in itertools.pairwise(got))
         # the colours survive the codec: one dominant channel per frame
@@ -83,11 +93,20 @@ def test_frames_are_published_with_intrinsics_resized_and_epoch_stamped(tmp_path
         (["--intrinsics", "1,2,3"], 2, "fx,fy,cx,cy"),
         (["--intrinsics", "100,100,160,120", "--size", "big"], 2, "WIDTHxHEIGHT"),
         (["--intrinsics", "100,100,160,120", "--rate", "0"], 2, "--rate"),
-        (["--intrinsics", "100,100,160,120", "--source", "/nonexistent/video.avi"], 1, "cannot open camera source"),
+        (
+            ["--intrinsics", "100,100,160,120", "--source", "/nonexistent/video.avi"],
+            1,
+            "cannot open camera source",
+        ),
     ],
 )
 def test_bad_input_is_one_line(args: list[str], status: int, needle: str) -> None:
-    proc = subprocess.run([sys.executable, "-m", "rhtl.cli", "camera", *args], capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "rhtl.cli", "camera", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == status, proc.stderr
     assert needle in proc.stderr and "Traceback" not in proc.stderr
     assert len([ln for ln in proc.stderr.splitlines() if ln.startswith("rhtl camera:")]) == 1
