@@ -22,11 +22,11 @@ import statistics
 import sys
 import time
 
-from ground_station.ltl import normalize, parse, to_dfa
-from ground_station.ltl.buchi import build_buchi
-from ground_station.ltl.cosafe import build_dfa
-from ground_station.ltl.external import ExternalTranslatorError, run_external
-from ground_station.ltl.reduction import _merge_cubes
+from ground_station.planner.ltl import normalize, parse, to_dfa
+from ground_station.planner.ltl.buchi import build_buchi
+from ground_station.planner.ltl.cosafe import build_dfa
+from ground_station.planner.ltl.external import ExternalTranslatorError, run_external
+from ground_station.planner.ltl.reduction import _merge_cubes
 
 PAPER = "[]<> photo && [](photo -> (photo U (!photo U upload)))"
 

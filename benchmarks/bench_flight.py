@@ -48,11 +48,11 @@ def main(argv: list[str]) -> int:
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     args = p.parse_args(argv)
 
-    from ground_station.mission import load_mission
     from onboard.flight_interface import FlightAborted, FlightInterface
     from onboard.mavlink_backend import MavlinkBackend
     from onboard.mocap_forwarder import MocapSubscriber
     from rhtl.clock_source import follow_sim_clock
+    from rhtl.mission import load_mission
     from rhtl.zenoh_config import open_session
     from sitl.testing import start_sitl
 

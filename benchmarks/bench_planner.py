@@ -22,10 +22,10 @@ import sys
 import time
 from pathlib import Path
 
-import ground_station.ltl as ltl
-from ground_station.controller import RecedingHorizonController
+import ground_station.planner.ltl as ltl
 from ground_station.grid_world import GridWorld
-from ground_station.mission import load_mission, parse_mission
+from ground_station.planner.controller import RecedingHorizonController
+from rhtl.mission import load_mission, parse_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "missions" / "paper.toml"

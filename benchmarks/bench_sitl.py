@@ -38,8 +38,8 @@ def _percentile(xs: list[float], q: float) -> float:
 def bench_rtf(camera: bool, sim_seconds: float) -> dict:
     import socket
 
-    from ground_station.mission import load_mission
     from rhtl import keys
+    from rhtl.mission import load_mission
     from rhtl.zenoh_config import open_session
     from sitl.app import Simulation, SitlOptions, run
     from sitl.mavlink_link import UdpUrl

@@ -27,11 +27,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ground_station.mission import Mission
-from ground_station.processes import free_tcp_port
 from rhtl import keys
 from rhtl.frames import quat_from_euler, quat_multiply
 from rhtl.messages import CameraFrame, MocapPose, Observation
+from rhtl.mission import Mission
+from rhtl.processes import free_tcp_port
 from rhtl.zenoh_config import open_session
 from sitl.camera import CameraConfig, FloorRenderer
 from sitl.floor import Floor

@@ -21,10 +21,14 @@ import sys
 import textwrap
 from collections.abc import Callable
 
-from ground_station.automata import Buchi, Dfa
-from ground_station.ltl import LtlSyntaxError, NotCoSafeError, parse, to_buchi, to_dfa
-from ground_station.ltl.export import to_hoa, to_json, to_never
-from ground_station.ltl.external import ExternalTranslatorError, NeverClaimError, run_external
+from ground_station.planner.automata import Buchi, Dfa
+from ground_station.planner.ltl import LtlSyntaxError, NotCoSafeError, parse, to_buchi, to_dfa
+from ground_station.planner.ltl.export import to_hoa, to_json, to_never
+from ground_station.planner.ltl.external import (
+    ExternalTranslatorError,
+    NeverClaimError,
+    run_external,
+)
 
 log = logging.getLogger(__name__)
 

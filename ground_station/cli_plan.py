@@ -22,9 +22,9 @@ import json
 import sys
 import time
 
-from ground_station.controller import HEURISTICS, RecedingHorizonController, Unsatisfiable
 from ground_station.grid_world import GridWorld, TimedTriggerError
-from ground_station.mission import MissionError, load_mission
+from ground_station.planner.controller import HEURISTICS, RecedingHorizonController, Unsatisfiable
+from rhtl.mission import MissionError, load_mission
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_NO_PROGRESS = 0, 2, 3, 4
 
@@ -80,7 +80,7 @@ def main(argv: list[str]) -> int:
     except (MissionError, TimedTriggerError) as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
-    from ground_station.ltl import LtlSyntaxError, NotCoSafeError
+    from ground_station.planner.ltl import LtlSyntaxError, NotCoSafeError
 
     try:
         ctl = RecedingHorizonController(mission, heuristic=args.heuristic)

@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground_station.mission import Mission, MissionError, load_mission, parse_mission
 from ground_station.mission_runner import (
     Controller,
     decision_to_json,
@@ -37,11 +36,12 @@ from ground_station.mission_runner import (
     sensed_window,
 )
 from ground_station.recording import Recording, RecordingError, read_recording
+from rhtl.grid import Cell
 from rhtl.messages import MocapPose, Observation
+from rhtl.mission import Mission, MissionError, load_mission, parse_mission
 
 log = logging.getLogger(__name__)
 
-Cell = tuple[int, int]
 COMPARED_FIELDS = ("cell", "next_cell", "target_cell", "d_star", "status", "reason", "serviced")
 
 
@@ -139,38 +139,31 @@ def replay_decisions(mission: Mission, rec: Recording, controller: Controller) -
     return report
 
 
-# modules of `rhtl run` itself, which do not take decisions (mission_runner does: it builds
-# the sensed window, so it is part of the fingerprint)
-_RUN_MODULES = frozenset(
-    {
-        "cli_run",
-        "cli_replay",
-        "processes",
-        "recording",
-        "run_summary",
-        "sim_clock",
-        "plot",
-        "cli_plan",
-        "cli_automaton",
-    }
+# the source that takes decisions: the planner, the mission model and the runner's sensed
+# window (mission_runner builds what the planner is given)
+_DECIDING_SOURCES = (
+    "ground_station/planner",
+    "ground_station/mission_runner.py",
+    "rhtl/mission.py",
+    "rhtl/grid.py",
 )
 
 
 def planner_fingerprint() -> str:
-    """SHA-256 (first 16 hex digits) of the source that takes decisions (``ground_station``
-    and its subpackages, without the run plumbing): recorded with a run, so a replay that differs can tell "the planner code
-    changed since" from "the planner is not deterministic"."""
+    """SHA-256 (first 16 hex digits) of the source that takes decisions
+    (:data:`_DECIDING_SOURCES`): recorded with a run, so a replay that differs can tell "the
+    planner code changed since" from "the planner is not deterministic"."""
     import hashlib
 
     import ground_station
 
-    root = Path(ground_station.__file__).parent
+    root = Path(ground_station.__file__).parent.parent
     h = hashlib.sha256()
-    for f in sorted(root.rglob("*.py")):
-        if f.stem in _RUN_MODULES:
-            continue
-        h.update(str(f.relative_to(root)).encode())
-        h.update(f.read_bytes())
+    for src in _DECIDING_SOURCES:
+        path = root / src
+        for f in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -186,7 +179,7 @@ def mission_of(rec: Recording, override: Path | None) -> Mission:
 
 
 def default_controller_factory(mission: Mission, heuristic: str) -> Controller:
-    from ground_station.controller import RecedingHorizonController
+    from ground_station.planner.controller import RecedingHorizonController
 
     return RecedingHorizonController(mission, heuristic=heuristic)
 

@@ -37,9 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from ground_station.cli_replay import planner_fingerprint
-from ground_station.mission import Mission, MissionError, load_mission, require_flight_triggers
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
-from ground_station.processes import ProcessSupervisor, terminate_on_sigterm
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, natnet_bridge_args, parse_args
 from ground_station.run_stack import (
@@ -56,6 +54,8 @@ from ground_station.run_summary import (
     build_summary,
 )
 from rhtl import keys
+from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
+from rhtl.processes import ProcessSupervisor, terminate_on_sigterm
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +87,7 @@ def main(argv: list[str]) -> int:
         print(f"rhtl run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        from ground_station.controller import RecedingHorizonController, Unsatisfiable
+        from ground_station.planner.controller import RecedingHorizonController, Unsatisfiable
 
         controller = RecedingHorizonController(mission, heuristic=args.heuristic)
     except Unsatisfiable as exc:

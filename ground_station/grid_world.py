@@ -22,9 +22,8 @@ from __future__ import annotations
 
 import math
 
-from ground_station.mission import AfterVisit, AtStep, AtTime, Mission
-
-Cell = tuple[int, int]
+from rhtl.grid import Cell
+from rhtl.mission import AfterVisit, AtStep, AtTime, Mission
 
 
 class TimedTriggerError(ValueError):
@@ -93,13 +92,8 @@ class GridWorld:
     def sense(self, step: int, cell: Cell) -> dict[Cell, str]:
         """What a perfect camera sees at ``cell``: every window cell, request or "free"."""
         floor = self.floor(step)
-        hx, hy = (s // 2 for s in self.mission.vehicle.sensing)
-        gx, gy = self.mission.grid.size
-        return {
-            (x, y): floor.get((x, y), "free")
-            for x in range(max(0, cell[0] - hx), min(gx, cell[0] + hx + 1))
-            for y in range(max(0, cell[1] - hy), min(gy, cell[1] + hy + 1))
-        }
+        m = self.mission
+        return {c: floor.get(c, "free") for c in m.grid.window(cell, m.vehicle.sensing)}
 
     def visit(self, step: int, cell: Cell) -> tuple[str, ...]:
         """The vehicle is at ``cell`` at ``step``: record the visit, remove the service

@@ -42,28 +42,16 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from ground_station.mission import Grid, Mission
 from ground_station.run_summary import Served, Visit
 from rhtl.clock import Clock
+from rhtl.grid import Cell, Grid
 from rhtl.messages import MessageError, MocapPose, Observation
+from rhtl.mission import Mission
 
 log = logging.getLogger(__name__)
 
-Cell = tuple[int, int]
-
 
 # ----------------------------------------------------------------------------- pure parts
-
-
-def window_cells(grid: Grid, cell: Cell, sensing: tuple[int, int]) -> list[Cell]:
-    """The sensing window centred at ``cell``, clipped to the grid, row by row."""
-    hx, hy = sensing[0] // 2, sensing[1] // 2
-    return [
-        (x, y)
-        for y in range(cell[1] - hy, cell[1] + hy + 1)
-        for x in range(cell[0] - hx, cell[0] + hx + 1)
-        if grid.contains((x, y))
-    ]
 
 
 def sensed_window(mission: Mission, cell: Cell, obs: Observation | None) -> dict[Cell, str]:
@@ -74,7 +62,7 @@ def sensed_window(mission: Mission, cell: Cell, obs: Observation | None) -> dict
     dynamic = set(mission.dynamic_requests)
     static = set(mission.static_requests)
     out: dict[Cell, str] = {}
-    for c in window_cells(mission.grid, cell, mission.vehicle.sensing):
+    for c in mission.grid.window(cell, mission.vehicle.sensing):
         lab = labels.get(c, "unknown")
         if lab in static:
             lab = "free"

@@ -4,7 +4,7 @@ track (the ``--plot`` of ``rhtl plan`` and the trajectory.png of ``rhtl run``).
 Design decisions:
 
 * Drawn in the motion-capture ENU frame, in metres, so a planned cell path and a flown
-  track share axes; cells come from :class:`~ground_station.mission.Grid`.
+  track share axes; cells come from :class:`~rhtl.mission.Grid`.
 * Colours come from ``mission.color_table`` (the paper's projector colours unless the
   mission overrides them). Static cells are filled; dynamic requests are filled when
   ``sensed`` says they were seen, otherwise drawn as outlines of where the
@@ -18,9 +18,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from ground_station.mission import Mission
-
-Cell = tuple[int, int]
+from rhtl.grid import Cell
+from rhtl.mission import Mission
 
 
 def _rgb01(rgb: tuple[int, int, int]) -> tuple[float, float, float]:

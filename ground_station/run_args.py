@@ -180,7 +180,7 @@ def parse_args(argv: list[str]) -> RunArgs:
             mocap.startswith("natnet://") and len(mocap) > len("natnet://")
         ):
             raise UsageError(f"--mocap {mocap!r}: expected natnet://HOST or zenoh")
-        from onboard.links import LinkUrlError, parse_link_url
+        from rhtl.links import LinkUrlError, parse_link_url
 
         try:
             parse_link_url(ns.autopilot)

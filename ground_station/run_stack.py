@@ -3,7 +3,7 @@
 Design decisions:
 
 * With ``--sitl`` the bundled SITL and the vision process run as child processes
-  (:mod:`ground_station.processes`) on free loopback ports chosen here. Zenoh peers do not
+  (:mod:`rhtl.processes`) on free loopback ports chosen here. Zenoh peers do not
   route for each other, so every pair gets a direct link: the SITL listens, this process
   listens too and connects to the SITL, the vision process connects to both. On a real
   flight this process listens on ``--zenoh-listen`` and the vision process and the Optitrack
@@ -28,20 +28,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground_station.mission import Mission
 from ground_station.mission_runner import ObservationBuffer, PoseTracker
-from ground_station.processes import (
+from ground_station.run_args import RunArgs, natnet_bridge_args
+from rhtl import keys
+from rhtl.clock import WallClock
+from rhtl.clock_source import follow_sim_clock
+from rhtl.messages import MessageError
+from rhtl.mission import Mission
+from rhtl.processes import (
     ChildError,
     ProcessSupervisor,
     free_tcp_port,
     free_udp_port,
     rhtl_argv,
 )
-from ground_station.run_args import RunArgs, natnet_bridge_args
-from rhtl import keys
-from rhtl.clock import WallClock
-from rhtl.clock_source import follow_sim_clock
-from rhtl.messages import MessageError
 
 log = logging.getLogger(__name__)
 

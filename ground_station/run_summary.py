@@ -23,10 +23,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from ground_station.mission import AfterVisit, AtTime, Grid, Mission
+from rhtl.grid import Cell, Grid
 from rhtl.messages import FloorTruth, MocapPose
-
-Cell = tuple[int, int]
+from rhtl.mission import AfterVisit, AtTime, Mission
 
 
 @dataclass(frozen=True)

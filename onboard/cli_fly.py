@@ -24,18 +24,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ground_station.mission import (
-    Grid,
-    Mission,
-    MissionError,
-    load_mission,
-    require_flight_triggers,
-)
+from rhtl.grid import Cell, Grid
+from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
 from rhtl.zenoh_config import make_config
 
 log = logging.getLogger(__name__)
-
-Cell = tuple[int, int]
 
 
 class BadInput(ValueError):
@@ -152,7 +145,7 @@ def main(argv: Sequence[str]) -> int:
         if args.speed <= 0:
             raise BadInput(f"--speed {args.speed}: expected a positive real-time factor")
         if args.autopilot:
-            from onboard.links import parse_link_url
+            from rhtl.links import parse_link_url
 
             parse_link_url(args.autopilot)
         if path[0] != mission.vehicle.start and args.sitl:

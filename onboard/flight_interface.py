@@ -38,7 +38,6 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.mission import Grid
 from onboard.backend import DEFAULT_HEALTH, BackendError, FlightBackend, HealthRequirement
 from onboard.cell_motion import DEFAULT_ARRIVAL, ArrivalDetector, ArrivalParams, excursion_m
 from onboard.mocap_forwarder import MocapForwarder, PoseSource, VelocityEstimator
@@ -47,11 +46,10 @@ from onboard.vector_field import DEFAULT_FIELD_PARAMS, CellTransitionField, Fiel
 from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled, FollowerClock
 from rhtl.frames import enu_to_ned, yaw_enu_to_ned
+from rhtl.grid import Cell, Grid
 from rhtl.messages import MocapPose
 
 log = logging.getLogger(__name__)
-
-Cell = tuple[int, int]
 
 
 class FlightAborted(RuntimeError):

@@ -51,9 +51,9 @@ from onboard.backend import (
     VisionPose,
     disarm_after_landing,
 )
-from onboard.links import parse_link_url
 from rhtl.clock import Clock, ClockClosed, ClockStalled
 from rhtl.frames import quat_to_euler, quat_to_matrix
+from rhtl.links import parse_link_url
 
 log = logging.getLogger(__name__)
 

@@ -38,9 +38,9 @@ from onboard.backend import (
     VisionPose,
     disarm_after_landing,
 )
-from onboard.links import parse_link_url
 from rhtl.clock import Clock
 from rhtl.frames import quat_to_euler
+from rhtl.links import parse_link_url
 
 log = logging.getLogger(__name__)
 

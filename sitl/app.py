@@ -39,10 +39,10 @@ import numpy as np
 import zenoh
 from pymavlink.dialects.v20 import ardupilotmega, common
 
-from ground_station.mission import Mission
 from rhtl import keys
 from rhtl.clock import ManualClock
 from rhtl.messages import CameraFrame, ClockTick, MocapPose
+from rhtl.mission import Mission
 from sitl.ardupilot_dialect import ArduPilotDialect
 from sitl.autopilot import AutopilotCore, AutopilotSettings
 from sitl.controller import CascadeController

@@ -38,9 +38,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ground_station.mission import Cell, Mission
 from rhtl.frames import R_FLU_FROM_CAM, quat_to_matrix
+from rhtl.grid import Cell
 from rhtl.messages import CameraIntrinsics
+from rhtl.mission import Mission
 
 BACKGROUND_BGR = (45, 50, 55)  # the lab floor around the projected grid
 GRID_LINE_BGR = (25, 25, 25)

@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 
-from ground_station.mission import MissionError, load_mission, require_flight_triggers
+from rhtl.mission import MissionError, load_mission, require_flight_triggers
 from rhtl.zenoh_config import make_config, open_session
 from sitl.faults import FaultConfig
 from sitl.mavlink_link import LinkUrlError, UdpUrl, signing_key_bytes

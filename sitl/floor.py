@@ -31,8 +31,9 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 
-from ground_station.mission import AfterVisit, AtStep, AtTime, Cell, Mission
+from rhtl.grid import Cell
 from rhtl.messages import FloorTruth
+from rhtl.mission import AfterVisit, AtStep, AtTime, Mission
 
 log = logging.getLogger(__name__)
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from ground_station.processes import free_tcp_port, free_udp_port
+from rhtl.processes import free_tcp_port, free_udp_port
 
 
 class SitlStartError(RuntimeError):

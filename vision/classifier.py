@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground_station.mission import Grid
+from rhtl.grid import Grid
 from rhtl.messages import CameraIntrinsics, CellObservation
 from vision.color_table import UNKNOWN, ColorTable, chroma_from_bgr, washout_labels
 from vision.projection import CameraPose, CellSampler, VisionError, floor_footprint_cells

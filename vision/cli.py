@@ -22,9 +22,9 @@ import sys
 import threading
 from pathlib import Path
 
-from ground_station.mission import Mission, MissionError, load_mission
 from rhtl import keys
 from rhtl.messages import CameraIntrinsics
+from rhtl.mission import Mission, MissionError, load_mission
 
 log = logging.getLogger(__name__)
 

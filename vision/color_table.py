@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ground_station.mission import RGB, Mission
+from rhtl.mission import RGB, Mission
 
 MIN_SEPARATION = 0.3  # chroma-vector distance between any two colours of the table
 MIN_VALUE = 80  # HSV value (0..255) of every colour of the table

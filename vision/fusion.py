@@ -22,7 +22,7 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from ground_station.mission import Cell
+from rhtl.grid import Cell
 from rhtl.messages import CellObservation
 from vision.color_table import UNKNOWN
 

@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from ground_station.mission import Cell, Mission
 from rhtl import keys
 from rhtl.messages import CameraFrame, MessageError, MocapPose, Observation
+from rhtl.mission import Mission
 from vision.classifier import CellClassifier, ClassifierParams
 from vision.color_table import ColorTable
 from vision.fusion import CellFusion
@@ -52,17 +52,6 @@ class VisionSettings:
     fusion_max_age_s: float = 0.5
     max_extrapolation_s: float = 0.05
     max_pose_gap_s: float = 0.1
-
-
-def window_cells(mission: Mission, center: Cell) -> tuple[Cell, ...]:
-    """The cells of the sensing window around ``center`` that lie in the grid."""
-    hx, hy = mission.vehicle.sensing[0] // 2, mission.vehicle.sensing[1] // 2
-    return tuple(
-        (x, y)
-        for x in range(center[0] - hx, center[0] + hx + 1)
-        for y in range(center[1] - hy, center[1] + hy + 1)
-        if mission.grid.contains((x, y))
-    )
 
 
 class VisionPipeline:
@@ -92,7 +81,11 @@ class VisionPipeline:
         if self._frames % 64 == 0:
             self.fusion.forget_older_than(t)
         cell = self.mission.grid.cell_at_enu_m(pose.pos_enu_m[0], pose.pos_enu_m[1])
-        cells = self.fusion.fused(t, window_cells(self.mission, cell)) if cell is not None else ()
+        cells = (
+            self.fusion.fused(t, self.mission.grid.window(cell, self.mission.vehicle.sensing))
+            if cell is not None
+            else ()
+        )
         return Observation(t_s=t, frame_seq=frame.seq, vehicle_cell=cell, cells=cells)
 
 

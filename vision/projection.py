@@ -29,9 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground_station.mission import Cell, Grid, Mission
 from rhtl.frames import R_FLU_FROM_CAM, quat_to_matrix
+from rhtl.grid import Cell, Grid
 from rhtl.messages import CameraIntrinsics
+from rhtl.mission import Mission
 
 
 class VisionError(ValueError):

@@ -10,8 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground_station.mission import Cell, Mission, parse_mission
 from rhtl.frames import quat_from_euler
+from rhtl.grid import Cell
+from rhtl.mission import Mission, parse_mission
 
 PAPER_LIKE_MISSION_TOML = """
 name = "vision-test"

@@ -6,13 +6,13 @@ import random
 
 import pytest
 
-from ground_station.automata import Buchi
-from ground_station.ltl import alternating as alternating_module
-from ground_station.ltl import normalize, parse, to_buchi
-from ground_station.ltl.buchi import build_buchi
-from ground_station.ltl.language import buchi_accepts_lasso
-from ground_station.ltl.random_formulas import random_formula, random_lasso
-from ground_station.ltl.semantics import holds_on_lasso
+from ground_station.planner.automata import Buchi
+from ground_station.planner.ltl import alternating as alternating_module
+from ground_station.planner.ltl import normalize, parse, to_buchi
+from ground_station.planner.ltl.buchi import build_buchi
+from ground_station.planner.ltl.language import buchi_accepts_lasso
+from ground_station.planner.ltl.random_formulas import random_formula, random_lasso
+from ground_station.planner.ltl.semantics import holds_on_lasso
 
 PAPER = "[]<> photo && [](photo -> (photo U (!photo U upload)))"
 
@@ -135,8 +135,8 @@ def test_same_automaton_in_processes_with_different_hash_seeds() -> None:
     import sys
 
     code = (
-        "from ground_station.ltl import to_buchi, to_dfa\n"
-        "from ground_station.ltl.export import to_json\n"
+        "from ground_station.planner.ltl import to_buchi, to_dfa\n"
+        "from ground_station.planner.ltl.export import to_json\n"
         f"for f in {STANDARD!r}: print(to_json(to_buchi(f)))\n"
         "print(to_json(to_dfa('(true U end) && <>a && <>b && (!u U end) && (!b U a)')))\n"
     )

@@ -7,12 +7,12 @@ import random
 
 import pytest
 
-from ground_station.automata import Buchi, Dfa
-from ground_station.ltl import NotCoSafeError, is_cosafe, parse, to_buchi, to_dfa
-from ground_station.ltl.language import intersection_is_empty
-from ground_station.ltl.random_formulas import random_cosafe_formula, random_word
-from ground_station.ltl.semantics import holds_on_finite_cosafe
-from ground_station.ltl.syntax import Not
+from ground_station.planner.automata import Buchi, Dfa
+from ground_station.planner.ltl import NotCoSafeError, is_cosafe, parse, to_buchi, to_dfa
+from ground_station.planner.ltl.language import intersection_is_empty
+from ground_station.planner.ltl.random_formulas import random_cosafe_formula, random_word
+from ground_station.planner.ltl.semantics import holds_on_finite_cosafe
+from ground_station.planner.ltl.syntax import Not
 
 
 def local_formula(service: list[str], avoid: list[str], order: list[tuple[str, str]]) -> str:
@@ -163,9 +163,9 @@ def test_the_check_detects_a_wrong_dfa() -> None:
 
 def test_the_check_detects_a_broken_translator(monkeypatch: pytest.MonkeyPatch) -> None:
     """Pretend an until is met when the word ends (forgets that eventualities must be met)."""
-    from ground_station.ltl import cosafe
-    from ground_station.ltl.normal_form import normalize
-    from ground_station.ltl.syntax import Until
+    from ground_station.planner.ltl import cosafe
+    from ground_station.planner.ltl.normal_form import normalize
+    from ground_station.planner.ltl.syntax import Until
 
     real = cosafe.holds_after_end
 

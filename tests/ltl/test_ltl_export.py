@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.automata import Guard
-from ground_station.ltl import parse, to_buchi, to_dfa
-from ground_station.ltl.export import to_hoa, to_json, to_json_dict, to_never
-from ground_station.ltl.external import parse_guard, parse_never_claim
-from ground_station.ltl.language import intersection_is_empty
-from ground_station.ltl.syntax import Not
+from ground_station.planner.automata import Guard
+from ground_station.planner.ltl import parse, to_buchi, to_dfa
+from ground_station.planner.ltl.export import to_hoa, to_json, to_json_dict, to_never
+from ground_station.planner.ltl.external import parse_guard, parse_never_claim
+from ground_station.planner.ltl.language import intersection_is_empty
+from ground_station.planner.ltl.syntax import Not
 
 FORMULAS = [
     "[]<> photo && [](photo -> (photo U (!photo U upload)))",

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from ground_station.cli_automaton import main
-from ground_station.ltl.external import ExternalTranslatorError, run_external
-from ground_station.ltl.language import buchi_accepts_lasso
-from ground_station.ltl.random_formulas import random_lasso
-from ground_station.ltl.semantics import holds_on_lasso
+from ground_station.planner.ltl.external import ExternalTranslatorError, run_external
+from ground_station.planner.ltl.language import buchi_accepts_lasso
+from ground_station.planner.ltl.random_formulas import random_lasso
+from ground_station.planner.ltl.semantics import holds_on_lasso
 
 # a never claim for "[]<>a && []<>b" in the layout ltl2ba prints (if/fi bodies, (1) for true)
 LTL2BA_OUTPUT = """never { /* []<>a && []<>b */

@@ -6,9 +6,9 @@ import random
 
 import pytest
 
-from ground_station.ltl import LtlSyntaxError, parse
-from ground_station.ltl.random_formulas import random_formula
-from ground_station.ltl.syntax import (
+from ground_station.planner.ltl import LtlSyntaxError, parse
+from ground_station.planner.ltl.random_formulas import random_formula
+from ground_station.planner.ltl.syntax import (
     And,
     Eventually,
     Globally,
@@ -109,6 +109,6 @@ def test_absurd_nesting_is_a_syntax_error_not_a_crash(text: str) -> None:
 
 
 def test_deep_but_reasonable_nesting_translates() -> None:
-    from ground_station.ltl import to_buchi
+    from ground_station.planner.ltl import to_buchi
 
     assert to_buchi("(" * 50 + "[]<> a" + ")" * 50).accepting

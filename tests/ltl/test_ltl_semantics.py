@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ground_station.ltl.semantics import holds_on_finite_cosafe, holds_on_lasso
+from ground_station.planner.ltl.semantics import holds_on_finite_cosafe, holds_on_lasso
 
 E: set[str] = set()
 A, B, AB = {"a"}, {"b"}, {"a", "b"}

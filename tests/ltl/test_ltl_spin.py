@@ -13,12 +13,16 @@ import shutil
 
 import pytest
 
-from ground_station.ltl import parse, to_buchi
-from ground_station.ltl.external import ExternalTranslatorError, parse_never_claim, run_external
-from ground_station.ltl.language import buchi_accepts_lasso, intersection_is_empty
-from ground_station.ltl.random_formulas import random_formula, random_lasso
-from ground_station.ltl.semantics import holds_on_lasso
-from ground_station.ltl.syntax import Not
+from ground_station.planner.ltl import parse, to_buchi
+from ground_station.planner.ltl.external import (
+    ExternalTranslatorError,
+    parse_never_claim,
+    run_external,
+)
+from ground_station.planner.ltl.language import buchi_accepts_lasso, intersection_is_empty
+from ground_station.planner.ltl.random_formulas import random_formula, random_lasso
+from ground_station.planner.ltl.semantics import holds_on_lasso
+from ground_station.planner.ltl.syntax import Not
 
 pytestmark = pytest.mark.skipif(
     shutil.which("spin") is None and not os.environ.get("CI"),

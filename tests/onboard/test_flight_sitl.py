@@ -18,7 +18,6 @@ from typing import Any
 
 import pytest
 
-from ground_station.mission import load_mission
 from onboard.backend import BackendError
 from onboard.flight_interface import FlightAborted, FlightInterface
 from onboard.mavlink_backend import MavlinkBackend
@@ -27,6 +26,7 @@ from onboard.safety import State
 from rhtl import keys
 from rhtl.clock_source import follow_sim_clock
 from rhtl.messages import MocapPose
+from rhtl.mission import load_mission
 from rhtl.zenoh_config import open_session
 from sitl.testing import start_sitl
 

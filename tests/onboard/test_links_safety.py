@@ -6,7 +6,6 @@ import itertools
 
 import pytest
 
-from onboard.links import LinkUrlError, parse_link_url
 from onboard.safety import (
     DEFAULT_LIMITS,
     Action,
@@ -17,6 +16,7 @@ from onboard.safety import (
 )
 from onboard.vector_field import Rect
 from rhtl.clock import ManualClock
+from rhtl.links import LinkUrlError, parse_link_url
 
 
 @pytest.mark.parametrize(

@@ -9,6 +9,7 @@ import threading
 import numpy as np
 import pytest
 
+from mocap.natnet_bridge import NatNetBridge, natnet_to_pose
 from onboard.backend import VisionPose
 from onboard.mocap_forwarder import (
     MocapForwarder,
@@ -16,7 +17,6 @@ from onboard.mocap_forwarder import (
     VelocityEstimator,
     vision_pose_from_mocap,
 )
-from onboard.natnet_bridge import NatNetBridge, natnet_to_pose
 from rhtl import keys
 from rhtl.clock import ManualClock
 from rhtl.frames import quat_from_euler, quat_to_euler, quat_to_matrix
@@ -154,7 +154,7 @@ def test_bridge_publishes_only_the_tracked_chosen_body() -> None:
 def test_bridge_without_natnet_says_how_to_install(monkeypatch, capsys) -> None:
     import sys
 
-    from onboard import natnet_bridge
+    from mocap import natnet_bridge
 
     monkeypatch.setitem(sys.modules, "natnet", None)
     assert natnet_bridge.main([]) == 1

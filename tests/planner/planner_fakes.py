@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 from itertools import combinations
 
-from ground_station.automata import Buchi, Cube, Dfa, Edge, Guard
+from ground_station.planner.automata import Buchi, Cube, Dfa, Edge, Guard
 
 TRUE = Guard((Cube(),))
 

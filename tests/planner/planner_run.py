@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ground_station.controller import Decision, RecedingHorizonController
 from ground_station.grid_world import GridWorld
-from ground_station.mission import Mission
-
-Cell = tuple[int, int]
+from ground_station.planner.controller import Decision, RecedingHorizonController
+from rhtl.grid import Cell
+from rhtl.mission import Mission
 
 
 @dataclass

@@ -6,7 +6,7 @@ import random
 
 import networkx as nx
 
-from ground_station.graph_search import cyclic_components, explore, reachable
+from ground_station.planner.graph_search import cyclic_components, explore, reachable
 
 
 def _random_graph(rnd: random.Random) -> dict[int, list[int]]:

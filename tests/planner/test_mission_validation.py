@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from ground_station.mission import (
+from rhtl.mission import (
     AfterVisit,
     AtStep,
     AtTime,

@@ -10,10 +10,10 @@ import random
 
 import pytest
 
-from ground_station.controller import RecedingHorizonController, Unsatisfiable
 from ground_station.grid_world import GridWorld
-from ground_station.ltl.semantics import holds_on_lasso
-from ground_station.mission import parse_mission
+from ground_station.planner.controller import RecedingHorizonController, Unsatisfiable
+from ground_station.planner.ltl.semantics import holds_on_lasso
+from rhtl.mission import parse_mission
 
 SHAPES = [
     "[]<> {a} && []<> {b}",

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from planner_run import run_grid
 
-from ground_station.mission import load_mission
+from rhtl.mission import load_mission
 
 PAPER = Path(__file__).resolve().parents[2] / "missions" / "paper.toml"
 

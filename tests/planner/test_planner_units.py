@@ -10,15 +10,16 @@ import pytest
 from planner_fakes import local_dfa_from_text
 from planner_run import run_grid
 
-from ground_station.automata import Buchi, Cube, Edge, Guard
-from ground_station.controller import RecedingHorizonController, Unsatisfiable
-from ground_station.global_product import build_global_product, potential
-from ground_station.known_map import KnownMap, ManhattanDistance
-from ground_station.local_formula import local_formula
-from ground_station.local_product import DfaTables, search_local_product
-from ground_station.local_system import build_local_system, build_window
-from ground_station.mission import parse_mission
-from ground_station.transition_system import EPSILON, build_transition_system
+from ground_station.planner.automata import Buchi, Cube, Edge, Guard
+from ground_station.planner.controller import RecedingHorizonController, Unsatisfiable
+from ground_station.planner.global_product import build_global_product, potential
+from ground_station.planner.known_map import KnownMap, ManhattanDistance
+from ground_station.planner.local_formula import local_formula
+from ground_station.planner.local_product import DfaTables, search_local_product
+from ground_station.planner.local_system import build_local_system, build_window
+from ground_station.planner.transition_system import EPSILON, build_transition_system
+from rhtl.grid import Grid
+from rhtl.mission import parse_mission
 
 BASE = """
 [grid]
@@ -203,7 +204,9 @@ def test_local_formula_alg2():
 
 # ------------------------------------------------------------------------ Alg. 1
 def test_window_is_clipped_and_ring_is_outer_ring_within_grid():
-    w = build_window((0, 0), (5, 5), (8, 8), frozenset({(1, 1), (6, 6)}), {}, frozenset({(2, 0)}))
+    w = build_window(
+        (0, 0), (5, 5), Grid((8, 8)), frozenset({(1, 1), (6, 6)}), {}, frozenset({(2, 0)})
+    )
     assert w.all_cells == {(x, y) for x in range(3) for y in range(3)}
     assert (1, 1) not in w.free_cells and (2, 0) not in w.free_cells
     assert set(w.ring) == {(2, 1), (2, 2), (0, 2), (1, 2)}  # x = 2 or y = 2, minus removed
@@ -211,7 +214,7 @@ def test_window_is_clipped_and_ring_is_outer_ring_within_grid():
     assert set(u.end_cells) == set(w.ring) and (1, 1) not in u.cells
     u2 = build_local_system(w, (6, 6), (1, 1))  # c_next inside: only it leads to end
     assert u2.end_cells == ((1, 1),) and (1, 1) in u2.cells
-    w3 = build_window((1, 1), (3, 3), (8, 8), frozenset({(1, 1), (2, 2)}), {}, frozenset())
+    w3 = build_window((1, 1), (3, 3), Grid((8, 8)), frozenset({(1, 1), (2, 2)}), {}, frozenset())
     assert (1, 1) in build_local_system(w3, (1, 1), (6, 6)).cells  # line 4: not left c_cur yet
     assert (2, 2) not in build_local_system(w3, (1, 1), (6, 6)).cells
 
@@ -219,7 +222,7 @@ def test_window_is_clipped_and_ring_is_outer_ring_within_grid():
 # ------------------------------------------------------------------------ local search
 def _search(center, target, labels=None, present=(), unknown=()):
     w = build_window(
-        center, (5, 5), (10, 10), frozenset({target}), labels or {}, frozenset(unknown)
+        center, (5, 5), Grid((10, 10)), frozenset({target}), labels or {}, frozenset(unknown)
     )
     u = build_local_system(w, (99, 99), target)
     text = local_formula(frozenset(present), {"assist": 0, "extinguish": 1}, ["unsafe"])

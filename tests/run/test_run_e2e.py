@@ -179,7 +179,7 @@ def test_ctrl_c_lands_and_leaves_no_orphans(tmp_path: Path) -> None:
 def test_real_autopilot_wiring_against_the_sitl(sitl, tmp_path: Path) -> None:
     """`--autopilot URL --mocap zenoh` (no SITL child): the SITL stands in for a real PX4 and
     an Optitrack bridge; the run uses the wall clock and re-stamps the poses on arrival."""
-    from ground_station.processes import free_tcp_port
+    from rhtl.processes import free_tcp_port
 
     run_dir = tmp_path / "real"
     proc = subprocess.run(

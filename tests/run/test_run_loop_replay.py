@@ -11,18 +11,17 @@ from pathlib import Path
 import pytest
 
 from ground_station import cli_replay
-from ground_station.mission import parse_mission
 from ground_station.mission_runner import (
     MissionRunner,
     ObservationBuffer,
     PoseTracker,
     select_observation,
     sensed_window,
-    window_cells,
 )
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RunRecorder, read_recording
 from rhtl.clock import ManualClock
 from rhtl.messages import CellObservation, MocapPose, Observation
+from rhtl.mission import parse_mission
 
 MISSION = """
 name = "corridor"
@@ -119,7 +118,7 @@ class FakeWorld:
         self.recorder.write_pose(pose)
         cells = tuple(
             CellObservation(c, self.truth.get(c, "free"), 0.95)
-            for c in window_cells(g, self.cell, self.mission.vehicle.sensing)
+            for c in g.window(self.cell, self.mission.vehicle.sensing)
         )
         obs = Observation(t_s=t, frame_seq=self.seq, vehicle_cell=self.cell, cells=cells)
         self.seq += 1
@@ -171,7 +170,13 @@ def _fly(tmp_path: Path, mission, duration_s: float = 25.0):
 
 
 def test_window_and_sensing_rules(mission) -> None:
-    assert window_cells(mission.grid, (0, 0), (3, 3)) == [(0, 0), (1, 0), (0, 1), (1, 1)]
+    assert mission.grid.window((0, 0), (3, 3)) == ((0, 0), (0, 1), (1, 0), (1, 1))
+    assert mission.grid.window((5, 3), (3, 3)) == tuple(
+        (x, y) for x in (4, 5, 6) for y in (2, 3, 4)
+    )
+    assert mission.grid.window((6, 4), (5, 5)) == tuple(
+        (x, y) for x in (4, 5, 6) for y in (2, 3, 4)
+    )
     obs = Observation(
         1.0,
         0,

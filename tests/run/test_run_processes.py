@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.processes import ChildError, ChildProcess, ProcessSupervisor, free_tcp_port
+from rhtl.processes import ChildError, ChildProcess, ProcessSupervisor, free_tcp_port
 
 DUMMY = str(Path(__file__).with_name("dummy_child.py"))
 
@@ -93,7 +93,7 @@ def test_no_orphans_when_supervisor_is_killed(tmp_path: Path) -> None:
     script = textwrap.dedent(
         f"""
         import sys
-        from ground_station.processes import ChildProcess
+        from rhtl.processes import ChildProcess
         c = ChildProcess("dummy", [sys.executable, {DUMMY!r}, "ready"])
         c.wait_for_json_event("ready", timeout_s=10)
         open({str(pidfile)!r}, "w").write(str(c.pid))

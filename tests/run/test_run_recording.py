@@ -12,7 +12,6 @@ import pytest
 from mcap.reader import make_reader
 
 from ground_station import recording as rec
-from ground_station.processes import free_tcp_port
 from rhtl import keys
 from rhtl.clock import ManualClock
 from rhtl.messages import (
@@ -23,6 +22,7 @@ from rhtl.messages import (
     MocapPose,
     Observation,
 )
+from rhtl.processes import free_tcp_port
 from rhtl.zenoh_config import open_session
 
 

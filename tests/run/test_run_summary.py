@@ -7,7 +7,6 @@ import math
 
 import pytest
 
-from ground_station.mission import parse_mission
 from ground_station.run_summary import (
     AvoidTimeline,
     Served,
@@ -20,6 +19,7 @@ from ground_station.run_summary import (
     track_safety,
 )
 from rhtl.messages import FloorTruth, MocapPose
+from rhtl.mission import parse_mission
 
 MISSION = """
 [grid]

@@ -130,7 +130,7 @@ def test_runs_are_deterministic():
 def _simulate(seed: int):
     from tests_paths import PAPER_MISSION
 
-    from ground_station.mission import load_mission
+    from rhtl.mission import load_mission
     from sitl.app import Simulation, SitlOptions
     from sitl.mavlink_link import UdpUrl
 

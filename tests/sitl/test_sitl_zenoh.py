@@ -13,10 +13,10 @@ import pytest
 from sitl_mav_client import LOITER, MavClient
 from tests_paths import PAPER_MISSION
 
-from ground_station.mission import load_mission
 from rhtl import keys
 from rhtl.frames import R_FLU_FROM_CAM, quat_to_matrix
 from rhtl.messages import CameraFrame, ClockTick, FloorTruth, MocapPose
+from rhtl.mission import load_mission
 from rhtl.zenoh_config import open_session
 
 SPEED = 4.0

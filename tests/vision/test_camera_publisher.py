@@ -13,10 +13,10 @@ import cv2
 import numpy as np
 import pytest
 
-from ground_station.processes import free_tcp_port
 from rhtl import keys
 from rhtl.clock import EpochClock
 from rhtl.messages import CameraFrame
+from rhtl.processes import free_tcp_port
 from rhtl.zenoh_config import open_session
 from vision.camera_publisher import CameraSettings, open_capture, publish_frames
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ground_station.mission import Mission
 from rhtl.frames import quat_from_euler
+from rhtl.mission import Mission
 from sitl.camera import CameraConfig, FloorRenderer
 from sitl.floor import Floor
 from vision.classifier import CellClassifier

@@ -14,10 +14,10 @@ import cv2
 import numpy as np
 import pytest
 
-from ground_station.processes import free_tcp_port
 from rhtl import keys
 from rhtl.frames import quat_from_euler
 from rhtl.messages import CameraFrame, MocapPose, Observation
+from rhtl.processes import free_tcp_port
 from rhtl.zenoh_config import open_session
 from sitl.camera import FloorRenderer
 from sitl.floor import Floor

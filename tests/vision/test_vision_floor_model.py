@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ground_station.mission import Mission
+from rhtl.mission import Mission
 from sitl.floor import Floor, FloorError
 from vision.testing import paper_like_mission
 

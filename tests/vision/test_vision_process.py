@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 import zenoh
 
-from ground_station.mission import Mission
-from ground_station.processes import free_tcp_port
 from rhtl import keys
 from rhtl.messages import CameraFrame, MocapPose, Observation
+from rhtl.mission import Mission
+from rhtl.processes import free_tcp_port
 from rhtl.zenoh_config import open_session
 from sitl.camera import FloorRenderer
 from sitl.floor import Floor
-from vision.process import VisionProcess, window_cells
+from vision.process import VisionProcess
 from vision.testing import cell_flight, paper_like_mission
 
 TIMEOUT_S = 10.0
@@ -121,7 +121,9 @@ def test_process_publishes_one_fused_observation_per_frame(rig: Rig) -> None:
                 x, y = s.pos_enu_m[0] / m.grid.cell_m, s.pos_enu_m[1] / m.grid.cell_m
                 near_border_m = min(abs(x - round(x)), abs(y - round(y))) * m.grid.cell_m
                 assert near_border_m < 0.01, (seq, o.vehicle_cell, true_cell, proc.stats)
-            assert [c.cell for c in o.cells] == list(window_cells(m, o.vehicle_cell))
+            assert [c.cell for c in o.cells] == list(
+                m.grid.window(o.vehicle_cell, m.vehicle.sensing)
+            )
             truth = floor.labels()
             for c in o.cells:
                 want = truth.get(c.cell, "free")

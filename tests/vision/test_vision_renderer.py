@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from ground_station.mission import Mission
 from rhtl.frames import R_FLU_FROM_CAM, quat_from_euler, quat_to_matrix
+from rhtl.mission import Mission
 from sitl.camera import CameraConfig, FloorRenderer
 from sitl.floor import Floor
 from vision.testing import paper_like_mission

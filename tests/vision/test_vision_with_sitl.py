@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.mission import load_mission
 from rhtl import keys
 from rhtl.messages import FloorTruth, Observation
+from rhtl.mission import load_mission
 from rhtl.zenoh_config import open_session
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sitl"))

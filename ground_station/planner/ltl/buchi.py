@@ -27,10 +27,16 @@ from __future__ import annotations
 
 from collections import deque
 
-from ground_station.automata import TRUE_CUBE, Buchi, Cube, Edge, Guard
-from ground_station.ltl.alternating import Config, Vwaa, cube_size, prune
-from ground_station.ltl.reduction import Graph, Reduced, merge_cubes, simplified, simulation_reduced
-from ground_station.ltl.syntax import Formula
+from ground_station.planner.automata import TRUE_CUBE, Buchi, Cube, Edge, Guard
+from ground_station.planner.ltl.alternating import Config, Vwaa, cube_size, prune
+from ground_station.planner.ltl.reduction import (
+    Graph,
+    Reduced,
+    merge_cubes,
+    simplified,
+    simulation_reduced,
+)
+from ground_station.planner.ltl.syntax import Formula
 
 BaState = tuple[Config, int]
 

@@ -8,7 +8,7 @@ Design decisions:
   without one).
 * A weight ``w_T(q, q')`` is the length of the shortest path between the two cells that
   does not pass through another state of T. The metric is injected
-  (:mod:`ground_station.known_map`): the paper's Manhattan distance, or the adaptive
+  (:mod:`ground_station.planner.known_map`): the paper's Manhattan distance, or the adaptive
   mode's known-map shortest path. Pairs at infinite distance get no transition.
 * Every state has a self-loop of weight :data:`EPSILON` (0 < ε ≪ 1) so the vehicle may
   stay without zero-weight loops blocking progress (Sec. IV-A).
@@ -21,9 +21,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from ground_station.mission import Mission
+from rhtl.grid import Cell
+from rhtl.mission import Mission
 
-Cell = tuple[int, int]
 EPSILON = 1e-3
 
 

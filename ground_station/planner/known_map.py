@@ -27,7 +27,8 @@ from __future__ import annotations
 import heapq
 from collections.abc import Iterable, Sequence
 
-Cell = tuple[int, int]
+from rhtl.grid import Cell
+
 INF = float("inf")
 _UNREACHED = 1 << 30
 

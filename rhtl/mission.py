@@ -16,12 +16,13 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-Cell = tuple[int, int]
+from rhtl.grid import Cell, Grid
+
 RGB = tuple[int, int, int]
 
 PROPOSITION_RE = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -57,52 +58,6 @@ class MissionError(ValueError):
         self.expected = expected
         where = f"{source}: {key}: " if key else f"{source}: "
         super().__init__(where + expected)
-
-
-@dataclass(frozen=True)
-class Grid:
-    """An m x n array of square cells; c_{0,0} is the south-west cell (ENU frame)."""
-
-    size: tuple[int, int]
-    cell_m: float = 0.6
-    origin_enu_m: tuple[float, float] = (0.0, 0.0)
-
-    def contains(self, cell: Cell) -> bool:
-        return 0 <= cell[0] < self.size[0] and 0 <= cell[1] < self.size[1]
-
-    def cells(self) -> Iterator[Cell]:
-        for x in range(self.size[0]):
-            for y in range(self.size[1]):
-                yield (x, y)
-
-    def center_enu_m(self, cell: Cell) -> tuple[float, float]:
-        """ENU (east, north) of a cell's centre in metres."""
-        return (
-            self.origin_enu_m[0] + (cell[0] + 0.5) * self.cell_m,
-            self.origin_enu_m[1] + (cell[1] + 0.5) * self.cell_m,
-        )
-
-    def bounds_enu_m(self, cell: Cell) -> tuple[float, float, float, float]:
-        """(east_min, north_min, east_max, north_max) of a cell in metres."""
-        x0 = self.origin_enu_m[0] + cell[0] * self.cell_m
-        y0 = self.origin_enu_m[1] + cell[1] * self.cell_m
-        return (x0, y0, x0 + self.cell_m, y0 + self.cell_m)
-
-    def extent_enu_m(self) -> tuple[float, float, float, float]:
-        """(east_min, north_min, east_max, north_max) of the whole grid in metres."""
-        return (
-            self.origin_enu_m[0],
-            self.origin_enu_m[1],
-            self.origin_enu_m[0] + self.size[0] * self.cell_m,
-            self.origin_enu_m[1] + self.size[1] * self.cell_m,
-        )
-
-    def cell_at_enu_m(self, east_m: float, north_m: float) -> Cell | None:
-        """The cell under an ENU point, or None outside the grid."""
-        i = math.floor((east_m - self.origin_enu_m[0]) / self.cell_m)
-        j = math.floor((north_m - self.origin_enu_m[1]) / self.cell_m)
-        cell = (i, j)
-        return cell if self.contains(cell) else None
 
 
 @dataclass(frozen=True)

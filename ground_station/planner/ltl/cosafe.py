@@ -11,7 +11,7 @@ subformulas and apply results are memoised across states, so the conjuncts a pla
 formula repeats in every state are unfolded once, and no state ever costs 2^AP.
 
 A state accepts when its residual holds "after the end of the word" (no proposition and
-no negated proposition holds there; see :func:`ground_station.ltl.semantics.
+no negated proposition holds there; see :func:`ground_station.planner.ltl.semantics.
 holds_on_finite_cosafe`), so the DFA accepts exactly the informative good prefixes: every
 eventuality is met inside the word, hence every extension satisfies the formula.
 Accepting states are closed under successors (they merge into one accepting sink).
@@ -28,9 +28,9 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 
-from ground_station.automata import Cube, Dfa, Edge, Guard
-from ground_station.ltl.alternating import bar
-from ground_station.ltl.syntax import (
+from ground_station.planner.automata import Cube, Dfa, Edge, Guard
+from ground_station.planner.ltl.alternating import bar
+from ground_station.planner.ltl.syntax import (
     And,
     Const,
     Eventually,

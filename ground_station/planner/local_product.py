@@ -22,12 +22,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from ground_station.automata import Dfa
-from ground_station.graph_search import reachable
-from ground_station.local_formula import END
-from ground_station.local_system import LocalSystem
+from ground_station.planner.automata import Dfa
+from ground_station.planner.graph_search import reachable
+from ground_station.planner.local_formula import END
+from ground_station.planner.local_system import LocalSystem
+from rhtl.grid import Cell
 
-Cell = tuple[int, int]
 MOVES: tuple[tuple[int, int], ...] = ((0, -1), (-1, 0), (0, 1), (1, 0), (0, 0))  # S W N E stay
 _END_LETTER = frozenset({END})
 _EMPTY: frozenset[str] = frozenset()

@@ -7,7 +7,7 @@ Design decisions:
 * Requests are visited in sorted order so the same set always yields the same text, and
   with it the same (cached) automaton.
 * Equal priorities impose no order (the paper's test is a strict ``prio(req1) < prio(req2)``).
-* The DFA comes from the temporal-logic core (``ground_station.ltl.to_dfa``); this
+* The DFA comes from the temporal-logic core (``ground_station.planner.ltl.to_dfa``); this
   module never translates formulas itself. The translator is injected so the planner
   core can be tested with hand-built automata.
 """
@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from collections.abc import Set as AbstractSet
 
-from ground_station.automata import Dfa
+from ground_station.planner.automata import Dfa
 
 END = "end"
 
@@ -45,7 +45,7 @@ def local_formula(
 
 def default_translator() -> Callable[[str], Dfa]:
     """The core's scLTL → DFA translator (imported lazily)."""
-    from ground_station.ltl import to_dfa
+    from ground_station.planner.ltl import to_dfa
 
     return to_dfa
 

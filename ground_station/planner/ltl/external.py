@@ -23,9 +23,9 @@ import subprocess
 import tempfile
 from collections.abc import Iterable
 
-from ground_station.automata import TRUE_CUBE, Buchi, Cube, Edge, Guard
-from ground_station.ltl.parser import LtlSyntaxError, parse
-from ground_station.ltl.syntax import And, Const, Formula, Not, Or, Prop
+from ground_station.planner.automata import TRUE_CUBE, Buchi, Cube, Edge, Guard
+from ground_station.planner.ltl.parser import LtlSyntaxError, parse
+from ground_station.planner.ltl.syntax import And, Const, Formula, Not, Or, Prop
 
 TRANSLATORS = ("spin", "ltl2ba")
 

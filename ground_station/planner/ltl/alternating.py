@@ -23,9 +23,9 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from ground_station.automata import TRUE_CUBE, Cube
-from ground_station.graph_search import explore
-from ground_station.ltl.syntax import (
+from ground_station.planner.automata import TRUE_CUBE, Cube
+from ground_station.planner.graph_search import explore
+from ground_station.planner.ltl.syntax import (
     And,
     Const,
     Eventually,

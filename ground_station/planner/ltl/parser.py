@@ -28,7 +28,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from ground_station.ltl.syntax import (
+from ground_station.planner.ltl.syntax import (
     FALSE,
     TRUE,
     And,

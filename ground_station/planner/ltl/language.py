@@ -17,8 +17,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from collections.abc import Set as AbstractSet
 
-from ground_station.automata import Buchi
-from ground_station.graph_search import cyclic_components, explore
+from ground_station.planner.automata import Buchi
+from ground_station.planner.graph_search import cyclic_components, explore
 
 
 def buchi_accepts_lasso(

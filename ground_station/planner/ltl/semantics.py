@@ -21,8 +21,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from collections.abc import Set as AbstractSet
 
-from ground_station.ltl.parser import parse
-from ground_station.ltl.syntax import (
+from ground_station.planner.ltl.parser import parse
+from ground_station.planner.ltl.syntax import (
     And,
     Const,
     Eventually,

@@ -10,7 +10,7 @@ Design decisions:
 * ``heuristic="manhattan"`` is the paper: T's weights, ``fd`` and ``d_cell`` by Manhattan
   distance, ``d_plan = d_cell + fd(g_next)``. ``heuristic="adaptive"`` (default) measures
   all three as shortest paths on the known map
-  (:class:`~ground_station.known_map.KnownMap`: every avoidance cell ever sensed is
+  (:class:`~ground_station.planner.known_map.KnownMap`: every avoidance cell ever sensed is
   remembered, unknown cells are free, other static cells are not passed through),
   re-weights G when that map changes, and adds the length of the local plan to
   ``d_plan``: with a true distance to go, the paper's rule "pick the boundary cell
@@ -48,20 +48,20 @@ import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from ground_station.automata import Buchi, Dfa
-from ground_station.global_product import GState, build_global_product, potential
-from ground_station.known_map import INF, KnownMap, ManhattanDistance
-from ground_station.local_formula import LocalFormulaCache
-from ground_station.local_product import DfaTables, LocalPlan, search_local_product
-from ground_station.local_system import build_local_system, build_window
-from ground_station.mission import Mission
-from ground_station.transition_system import (
+from ground_station.planner.automata import Buchi, Dfa
+from ground_station.planner.global_product import GState, build_global_product, potential
+from ground_station.planner.known_map import INF, KnownMap, ManhattanDistance
+from ground_station.planner.local_formula import LocalFormulaCache
+from ground_station.planner.local_product import DfaTables, LocalPlan, search_local_product
+from ground_station.planner.local_system import build_local_system, build_window
+from ground_station.planner.transition_system import (
     EPSILON,
     build_transition_system,
     transition_system_states,
 )
+from rhtl.grid import Cell
+from rhtl.mission import Mission
 
-Cell = tuple[int, int]
 HEURISTICS = ("adaptive", "manhattan")
 STUCK_REPEATS = 3
 FREE = "free"
@@ -115,7 +115,7 @@ class RecedingHorizonController:
         if heuristic not in HEURISTICS:
             raise ValueError(f"heuristic must be one of {HEURISTICS}, got {heuristic!r}")
         if to_buchi is None:
-            from ground_station.ltl import to_buchi as _to_buchi
+            from ground_station.planner.ltl import to_buchi as _to_buchi
 
             to_buchi = _to_buchi
         self.mission = mission
@@ -204,27 +204,23 @@ class RecedingHorizonController:
     # ------------------------------------------------------------------ internals
     def _read_window(self, cell: Cell, sensed: Mapping[Cell, str]):
         m = self.mission
-        hx, hy = (m.vehicle.sensing[0] - 1) // 2, (m.vehicle.sensing[1] - 1) // 2
         dynamic_labels: dict[Cell, str] = {}
         unknown: set[Cell] = set()
-        gx, gy = m.grid.size
-        for x in range(max(0, cell[0] - hx), min(gx, cell[0] + hx + 1)):
-            for y in range(max(0, cell[1] - hy), min(gy, cell[1] + hy + 1)):
-                c = (x, y)
-                if c in self._qt_set:
-                    continue
-                value = sensed.get(c, UNKNOWN)
-                if value in self._dynamic:
-                    dynamic_labels[c] = value
-                elif value == UNKNOWN:
-                    if c != cell:
-                        unknown.add(c)
-                elif value != FREE and value not in self._static_names:
-                    raise ValueError(
-                        f"sensed value {value!r} at cell {c} is not a request of the mission, 'free' or 'unknown'"
-                    )
+        for c in m.grid.window(cell, m.vehicle.sensing):
+            if c in self._qt_set:
+                continue
+            value = sensed.get(c, UNKNOWN)
+            if value in self._dynamic:
+                dynamic_labels[c] = value
+            elif value == UNKNOWN:
+                if c != cell:
+                    unknown.add(c)
+            elif value != FREE and value not in self._static_names:
+                raise ValueError(
+                    f"sensed value {value!r} at cell {c} is not a request of the mission, 'free' or 'unknown'"
+                )
         window = build_window(
-            cell, m.vehicle.sensing, m.grid.size, self._qt_set, dynamic_labels, frozenset(unknown)
+            cell, m.vehicle.sensing, m.grid, self._qt_set, dynamic_labels, frozenset(unknown)
         )
         return window, dynamic_labels, frozenset(unknown)
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from functools import lru_cache
 
-from ground_station.automata import Cube, Guard
-from ground_station.graph_search import cyclic_components, reachable
+from ground_station.planner.automata import Cube, Guard
+from ground_station.planner.graph_search import cyclic_components, reachable
 
 Graph = dict[int, dict[int, list[Cube]]]
 Reduced = tuple[Graph, set[int], int]

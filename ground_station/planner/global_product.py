@@ -21,11 +21,11 @@ import heapq
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ground_station.automata import Buchi
-from ground_station.graph_search import cyclic_components, explore
-from ground_station.transition_system import TransitionSystem
+from ground_station.planner.automata import Buchi
+from ground_station.planner.graph_search import cyclic_components, explore
+from ground_station.planner.transition_system import TransitionSystem
+from rhtl.grid import Cell
 
-Cell = tuple[int, int]
 GState = tuple[Cell, str]
 INF = float("inf")
 

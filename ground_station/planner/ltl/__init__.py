@@ -2,7 +2,7 @@
 
 Public API::
 
-    from ground_station.ltl import parse, to_buchi, to_dfa, LtlSyntaxError, NotCoSafeError
+    from ground_station.planner.ltl import parse, to_buchi, to_dfa, LtlSyntaxError, NotCoSafeError
 
 * ``parse(text) -> Formula`` — spin/ltl2ba syntax (see :mod:`.parser`).
 * ``to_buchi(formula) -> Buchi`` — Gastin–Oddoux style translation (see :mod:`.buchi`).
@@ -27,12 +27,12 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from ground_station.automata import Buchi, Dfa
-from ground_station.ltl.buchi import build_buchi
-from ground_station.ltl.cosafe import build_dfa
-from ground_station.ltl.normal_form import first_non_cosafe, normalize
-from ground_station.ltl.parser import LtlSyntaxError, parse
-from ground_station.ltl.syntax import Formula
+from ground_station.planner.automata import Buchi, Dfa
+from ground_station.planner.ltl.buchi import build_buchi
+from ground_station.planner.ltl.cosafe import build_dfa
+from ground_station.planner.ltl.normal_form import first_non_cosafe, normalize
+from ground_station.planner.ltl.parser import LtlSyntaxError, parse
+from ground_station.planner.ltl.syntax import Formula
 
 __all__ = [
     "Formula",

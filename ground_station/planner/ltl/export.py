@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from ground_station.automata import Buchi, Dfa, Edge, Guard
+from ground_station.planner.automata import Buchi, Dfa, Edge, Guard
 
 Automaton = Buchi | Dfa
 

@@ -23,7 +23,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-Cell = tuple[int, int]
+from rhtl.grid import Cell, Grid
+
 EMPTY: frozenset[str] = frozenset()
 
 
@@ -66,15 +67,14 @@ class LocalSystem:
 
 
 @lru_cache(maxsize=8192)
-def _geometry(center: Cell, sensing: tuple[int, int], grid_size: tuple[int, int]):
+def _geometry(center: Cell, sensing: tuple[int, int], grid: Grid):
     """The parts of a window that depend only on where it is: cells, integer indexing,
     facet neighbours (S, W, N, E) and the outer ring clipped to the grid."""
-    hx, hy = (sensing[0] - 1) // 2, (sensing[1] - 1) // 2
+    hx, hy = sensing[0] // 2, sensing[1] // 2
     cx, cy = center
-    x0, x1 = max(0, cx - hx), min(grid_size[0] - 1, cx + hx)
-    y0, y1 = max(0, cy - hy), min(grid_size[1] - 1, cy + hy)
+    x0, y0, x1, y1 = grid.window_bounds(center, sensing)
     ny = y1 - y0 + 1
-    order = tuple((x, y) for x in range(x0, x1 + 1) for y in range(y0, y1 + 1))
+    order = grid.window(center, sensing)
     index = {c: i for i, c in enumerate(order)}
     nbrs = []
     for i, (x, y) in enumerate(order):
@@ -95,15 +95,13 @@ def _geometry(center: Cell, sensing: tuple[int, int], grid_size: tuple[int, int]
 def build_window(
     center: Cell,
     sensing: tuple[int, int],
-    grid_size: tuple[int, int],
+    grid: Grid,
     static_cells: frozenset[Cell],
     dynamic_labels: Mapping[Cell, str],
     unknown_cells: frozenset[Cell],
 ) -> Window:
     """The per-step part of Alg. 1 (lines 1-3, 7 and the ring of line 11)."""
-    half, all_cells, order, index, nbrs, ring_all = _geometry(
-        center, tuple(sensing), tuple(grid_size)
-    )
+    half, all_cells, order, index, nbrs, ring_all = _geometry(center, tuple(sensing), grid)
     removed = (static_cells | unknown_cells) & all_cells
     free = all_cells - removed
     if center not in static_cells:

@@ -5,7 +5,7 @@ in front of a proposition, ``R`` dual of ``U``, ``[]`` dual of ``<>``) and simpl
 smart constructors applied bottom-up. The rules are the classic ones of ltl2ba
 (Etessami/Holzmann, Somenzi/Bloem) restricted to those that preserve **both** the
 ω-language and the finite "informative prefix" semantics used for scLTL (see
-:mod:`ground_station.ltl.cosafe`); e.g. ``p || !p`` is deliberately *not* folded to
+:mod:`ground_station.planner.ltl.cosafe`); e.g. ``p || !p`` is deliberately *not* folded to
 ``true``. ``&&``/``||`` are flattened, deduplicated and sorted, so the result is a
 canonical key for caching and a stable automaton state name.
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-from ground_station.ltl.syntax import (
+from ground_station.planner.ltl.syntax import (
     FALSE,
     TRUE,
     And,
