@@ -15,13 +15,18 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from rhtl.grid import Cell, Grid
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10 (Ubuntu 22.04, ROS 2 Humble): the same parser from PyPI
+    import tomli as tomllib
 
 RGB = tuple[int, int, int]
 

@@ -3,6 +3,7 @@ process starts; never a traceback."""
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -140,7 +141,19 @@ def test_bad_endpoints_and_keys_are_bad_input(argv, needle: str) -> None:
     assert_one_line(rhtl(*argv), 2, needle)
 
 
-@pytest.mark.parametrize("cmd", ["vision", "mocap-bridge"])
+@pytest.mark.parametrize(
+    "cmd",
+    [
+        "vision",
+        pytest.param(
+            "mocap-bridge",
+            marks=pytest.mark.skipif(
+                importlib.util.find_spec("natnet") is None,
+                reason="the natnet extra is not installed (pip install 'rhtl[natnet]'; CI installs it)",
+            ),
+        ),
+    ],
+)
 def test_an_endpoint_this_machine_cannot_bind_is_one_line(cmd: str) -> None:
     # 192.0.2.1 (TEST-NET-1) is never an address of this machine: zenoh refuses to bind it.
     args = [PAPER] if cmd == "vision" else []

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rhtl import frames
@@ -33,14 +33,21 @@ def test_yaw_conversions():
         assert frames.yaw_ned_to_enu(frames.yaw_enu_to_ned(a)) == pytest.approx(frames.wrap_pi(a))
 
 
+def _same_angle(a: float, b: float, atol: float = 1e-9) -> bool:
+    """Equal as angles: pi and -pi are one heading."""
+    return abs(frames.wrap_pi(a - b)) <= atol
+
+
 @settings(max_examples=200)
 @given(angle, st.floats(-1.4, 1.4), angle)
+@example(-0.9753476383630422, 1.052293263181388, -math.pi)  # yaw comes back as +pi
+@example(math.pi, 0.3, -math.pi)
 def test_quaternion_round_trips(roll, pitch, yaw):
     q = frames.quat_from_euler(roll, pitch, yaw)
-    assert (
-        np.allclose(frames.quat_to_euler(q), (roll, pitch, yaw), atol=1e-9)
-        or abs(abs(pitch) - math.pi / 2) < 1e-3
-    )
+    back_euler = frames.quat_to_euler(q)
+    assert all(
+        _same_angle(a, b) for a, b in zip(back_euler, (roll, pitch, yaw), strict=True)
+    ) or abs(abs(pitch) - math.pi / 2) < 1e-3
     r = frames.quat_to_matrix(q)
     q2 = frames.matrix_to_quat(r)
     assert np.allclose(frames.quat_to_matrix(q2), r, atol=1e-12)
