@@ -122,12 +122,12 @@ def online(mission, heuristic: str, steps: int, clear: bool = True) -> dict:
     status = "ok"
     visits = 0
     for k in range(steps):
+        world.visit(k, cell)
         sensed = world.sense(k, cell)
         t0, c0 = time.perf_counter(), time.thread_time()
         d = ctl.decide(cell, sensed)
         times.append((time.perf_counter() - t0) * 1000)
         cpu.append((time.thread_time() - c0) * 1000)
-        world.visit(k, cell)
         visits += len(d.serviced)
         if d.status != "ok":
             status = d.status

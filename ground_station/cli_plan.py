@@ -13,6 +13,10 @@ Design decisions:
   is refused (exit 2) with a message naming the field.
 * ``plan_ms`` is measured here, around ``decide`` (the controller has no clock).
 * ``d_star`` is ``null`` when infinite (JSON has no infinity).
+* ``deferred`` lists, at every step, the service requests in sight that the decision
+  left out of φ_l (adaptive mode), as ``{"request", "cell", "why"}``, the same objects as
+  the decision log of ``rhtl run``; the status line counts the requests served and the
+  distinct ``(request, cell)`` pairs deferred.
 """
 
 from __future__ import annotations
@@ -101,13 +105,17 @@ def main(argv: list[str]) -> int:
     path = [cell]
     seen_floor: dict[tuple[int, int], str] = {}
     status, reason, steps = "ok", "", 0
+    served = 0
+    deferred: set[tuple[str, tuple[int, int]]] = set()
     for k in range(args.steps):
+        world.visit(k, cell)
         sensed = world.sense(k, cell)
         seen_floor.update({c: r for c, r in sensed.items() if r != "free"})
         t0 = time.perf_counter()
         d = ctl.decide(cell, sensed)
         plan_ms = (time.perf_counter() - t0) * 1000.0
-        world.visit(k, cell)
+        served += len(d.serviced)
+        deferred.update((x.request, x.cell) for x in d.deferred)
         out.write(
             json.dumps(
                 {
@@ -116,6 +124,7 @@ def main(argv: list[str]) -> int:
                     "serviced": list(d.serviced),
                     "target": list(d.target_cell),
                     "d_star": _finite(d.d_star),
+                    "deferred": [x.to_json() for x in d.deferred],
                     "plan_ms": round(plan_ms, 3),
                 }
             )
@@ -127,9 +136,8 @@ def main(argv: list[str]) -> int:
             break
         cell = d.next_cell
         path.append(cell)
-    out.write(
-        json.dumps({"status": status, "reason": reason, "steps": steps, "seed": args.seed}) + "\n"
-    )
+    end = {"status": status, "reason": reason, "steps": steps, "seed": args.seed}
+    out.write(json.dumps({**end, "served": served, "deferred": len(deferred)}) + "\n")
     out.flush()
     if args.plot:
         from ground_station.plot import plot_trajectory

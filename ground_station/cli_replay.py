@@ -10,8 +10,9 @@ Design decisions:
   messages it consumed.
 * A fresh controller is built from the mission recorded in the MCAP file (attachment) with the
   recorded heuristic and fed every step in order (the controller has memory: G-state, known
-  avoidance cells). The first difference, in the inputs or in the decision, is reported with
-  the step, the field, and both values.
+  avoidance cells, the service requests it has served). The first difference, in the inputs or in the decision, is reported with
+  the step, the field, and both values. ``deferred`` is compared like the rest; a
+  recording made before decisions carried it counts as deferring nothing.
 * Exit status: 0 every decision reproduced, 1 a difference, 2 bad input (no recording,
   unreadable file, mission invalid).
 """
@@ -30,7 +31,6 @@ from typing import Any
 from ground_station.mission_runner import (
     Controller,
     decision_to_json,
-    latch_serviced,
     observation_fits,
     sensed_to_json,
     sensed_window,
@@ -42,7 +42,18 @@ from rhtl.mission import Mission, MissionError, load_mission, parse_mission
 
 log = logging.getLogger(__name__)
 
-COMPARED_FIELDS = ("cell", "next_cell", "target_cell", "d_star", "status", "reason", "serviced")
+COMPARED_FIELDS = (
+    "cell",
+    "next_cell",
+    "target_cell",
+    "d_star",
+    "status",
+    "reason",
+    "serviced",
+    "deferred",
+)
+# fields older recordings lack, with the value they stood for
+_DEFAULTS: dict[str, Any] = {"deferred": []}
 
 
 @dataclass
@@ -80,7 +91,6 @@ def replay_decisions(mission: Mission, rec: Recording, controller: Controller) -
     poses: dict[Any, MocapPose] = {p.t_s: p for p in rec.poses}
     observations: dict[Any, Observation] = {(o.frame_seq, o.t_s): o for o in rec.observations}
     grid = mission.grid
-    previous: dict[Cell, str] | None = None
     for d in rec.decisions:
         step = d.get("step")
 
@@ -114,8 +124,7 @@ def replay_decisions(mission: Mission, rec: Recording, controller: Controller) -
                 "sensed after arrival at the cell",
                 f"exposed at {obs.t_s} (arrival {d['arrival_t_s']}, from {obs.vehicle_cell})",
             )
-        sensed = latch_serviced(mission, cell, sensed_window(mission, cell, obs), previous)
-        previous = sensed
+        sensed = sensed_window(mission, cell, obs)
         if sensed_to_json(sensed) != d["sensed"]:
             rec_map = {(x, y): lab for x, y, lab in d["sensed"]}
             diffs = [
@@ -131,8 +140,9 @@ def replay_decisions(mission: Mission, rec: Recording, controller: Controller) -
         # the decision
         replayed = decision_to_json(controller.decide(cell, sensed))
         for key in COMPARED_FIELDS:
-            if not _same(d.get(key), replayed.get(key)):
-                return differ(key, d.get(key), replayed.get(key))
+            recorded = d.get(key, _DEFAULTS.get(key))
+            if not _same(recorded, replayed.get(key)):
+                return differ(key, recorded, replayed.get(key))
         report.reproduced += 1
     if not rec.decisions:
         report.notes.append("the recording holds no planner decisions")

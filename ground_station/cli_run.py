@@ -309,6 +309,7 @@ def _summarise(
         sim_s=sim_s,
         status=result.status,
         reason=result.reason,
+        deferred=result.deferred,
         extra={
             "heuristic": args.heuristic,
             "speed": args.speed,

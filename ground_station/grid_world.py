@@ -9,9 +9,14 @@ Design decisions:
 * ``at_s = t`` is for timed runs. Without a nominal step duration the world refuses such
   a mission (:class:`TimedTriggerError`, the CLI turns it into exit status 2); given
   ``step_s`` it is present from step ``ceil(t / step_s)`` on.
-* A dynamic *service* request disappears once the vehicle has been at its cell while the
-  request was there; avoidance requests stay. If two requests are active on one cell,
-  the later ``[[dynamic]]`` entry is the one on the floor (L_d is a function).
+* A dynamic *service* request is served when the vehicle arrives at its cell while the
+  request is there (:meth:`GridWorld.visit`, called on arrival, before sensing) and
+  disappears ``shown_after_service`` steps later: 1 (default) — the decision taken on
+  the cell still sees it, and the next does not; 0 — cleared on entry, as the SITL does;
+  more — a slow projector, still showing it around the vehicle after it has left.
+  The planner must take the same decisions in all three. Avoidance requests stay. If
+  two requests are active on one cell, the later ``[[dynamic]]`` entry is the one on
+  the floor (L_d is a function).
 * Sensing is perfect: every window cell is reported as its request or ``"free"``; static
   cells are reported ``"free"`` (the planner knows them from the mission).
 * The state (first visits, served cells) lives in the object; :meth:`visit` is the only
@@ -31,8 +36,13 @@ class TimedTriggerError(ValueError):
 
 
 class GridWorld:
-    def __init__(self, mission: Mission, step_s: float | None = None) -> None:
+    def __init__(
+        self, mission: Mission, step_s: float | None = None, shown_after_service: int = 1
+    ) -> None:
+        if shown_after_service < 0:
+            raise ValueError(f"shown_after_service must be >= 0, got {shown_after_service}")
         self.mission = mission
+        self.shown_after_service = shown_after_service
         self._appear_step: list[int | None] = []  # None: after_visit (resolved on visits)
         for i, d in enumerate(mission.dynamic):
             a = d.appear
@@ -52,7 +62,7 @@ class GridWorld:
             else:  # pragma: no cover - the mission parser admits nothing else
                 raise TypeError(f"unknown appear trigger {a!r}")
         self._first_visit: dict[Cell, int] = {}
-        self._served: set[tuple[int, Cell]] = set()  # (entry index, cell)
+        self._served: dict[tuple[int, Cell], int] = {}  # (entry index, cell) -> step served
         self._service = {r for r, _ in mission.spec.service}
 
     def _active_step(self, i: int) -> int | None:
@@ -71,7 +81,8 @@ class GridWorld:
             if k is None or step < k:
                 continue
             for c in d.cells:
-                if (i, c) not in self._served:
+                served = self._served.get((i, c))
+                if served is None or step < served + self.shown_after_service:
                     out[c] = i
         return out
 
@@ -96,11 +107,14 @@ class GridWorld:
         return {c: floor.get(c, "free") for c in m.grid.window(cell, m.vehicle.sensing)}
 
     def visit(self, step: int, cell: Cell) -> tuple[str, ...]:
-        """The vehicle is at ``cell`` at ``step``: record the visit, remove the service
-        request there. Returns the dynamic requests served."""
+        """The vehicle is at ``cell`` at ``step`` (call on arrival, before :meth:`sense`):
+        record the visit and serve the service request there. Returns the dynamic requests
+        served (the floor's truth, not what the planner reports)."""
         i = self._floor_entries(step).get(cell)
         self._first_visit.setdefault(cell, step)
         if i is None or self.mission.dynamic[i].request not in self._service:
             return ()
-        self._served.add((i, cell))
+        if (i, cell) in self._served:
+            return ()  # served already; a slow projector still shows it
+        self._served[(i, cell)] = step
         return (self.mission.dynamic[i].request,)

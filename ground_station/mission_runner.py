@@ -14,14 +14,12 @@ Design decisions:
 * Each decision is recorded with the exact inputs it came from (arrival time, the pose and
   observation used, the sensed window), so :mod:`ground_station.cli_replay` can rebuild the
   same inputs from the recorded mocap and vision messages and re-run the planner.
-* **Service latch.** The SITL (like a lab operator switching a projector off) clears a
-  dynamic service request the moment the vehicle enters its cell, before the flight
-  interface declares arrival, so the post-arrival observation shows that cell ``free``. The
-  paper counts the request serviced by that visit. So when the window sensed at the
-  previous decision showed a service request on the cell just reached, and the camera now
-  sees it cleared (``free``/``unknown``), the planner is told the vehicle is on that request
-  (:func:`latch_serviced`); the planner then reports it served. Avoidance labels are never
-  latched away, and the latch only affects the vehicle's own cell.
+* **Served requests** are the planner's call: a service request is served by being on its
+  cell, and the controller itself takes it out of the window before forming φ_l, whether
+  the camera still shows its colour (a slow projector) or not (the SITL clears it on entry;
+  see :mod:`ground_station.planner.served_requests`). The runner passes the camera's window
+  on unchanged and records ``Decision.serviced`` and ``Decision.deferred`` (service requests
+  in sight that the decision left out, with the reason) as the planner reports them.
 * An ``aborted`` decision taken with ``unknown`` cells in the window is retried on fresh
   observations for ``retry_unknown_s`` (the planner treats unknown as avoid, so a blurred
   frame can wall the vehicle in); each retry is a recorded decision like any other.
@@ -42,7 +40,8 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from ground_station.run_summary import Served, Visit
+from ground_station.planner.controller import Decision
+from ground_station.run_summary import Deferral, Served, Visit
 from rhtl.clock import Clock
 from rhtl.grid import Cell, Grid
 from rhtl.messages import MessageError, MocapPose, Observation
@@ -72,21 +71,6 @@ def sensed_window(mission: Mission, cell: Cell, obs: Observation | None) -> dict
     return out
 
 
-def latch_serviced(
-    mission: Mission, cell: Cell, sensed: Mapping[Cell, str], previous: Mapping[Cell, str] | None
-) -> dict[Cell, str]:
-    """``sensed`` with the vehicle's own cell showing the service request the previous
-    window showed there, if the camera now sees the cell cleared (see the module doc)."""
-    out = dict(sensed)
-    if previous is None:
-        return out
-    before = previous.get(cell)
-    service = {r for r, _ in mission.spec.service}
-    if before in service and out.get(cell) in ("free", "unknown"):
-        out[cell] = before
-    return out
-
-
 def observation_fits(obs: Observation, after_t_s: float, cell: Cell) -> bool:
     """An observation the planner may use at ``cell``: exposed at or after the arrival, taken
     from that cell, with cells in it (the vision process publishes empty observations, with
@@ -109,21 +93,17 @@ def sensed_to_json(sensed: Mapping[Cell, str]) -> list[list[Any]]:
     return [[c[0], c[1], lab] for c, lab in sorted(sensed.items())]
 
 
-def decision_to_json(d: Any) -> dict[str, Any]:
+def decision_to_json(d: Decision) -> dict[str, Any]:
     """The comparable part of a controller decision (what replay must reproduce)."""
-
-    def cell(c: Any) -> list[int] | None:
-        return None if c is None else [int(c[0]), int(c[1])]
-
-    d_star = getattr(d, "d_star", None)
     return {
-        "cell": cell(d.cell),
-        "next_cell": cell(d.next_cell),
-        "target_cell": cell(getattr(d, "target_cell", None)),
-        "d_star": None if d_star is None else float(d_star),
-        "status": str(d.status),
-        "reason": str(getattr(d, "reason", "") or ""),
-        "serviced": [str(s) for s in getattr(d, "serviced", ()) or ()],
+        "cell": [int(d.cell[0]), int(d.cell[1])],
+        "next_cell": [int(d.next_cell[0]), int(d.next_cell[1])],
+        "target_cell": [int(d.target_cell[0]), int(d.target_cell[1])],
+        "d_star": float(d.d_star),
+        "status": d.status,
+        "reason": d.reason,
+        "serviced": list(d.serviced),
+        "deferred": [x.to_json() for x in d.deferred],
     }
 
 
@@ -131,7 +111,7 @@ def decision_to_json(d: Any) -> dict[str, Any]:
 
 
 class Controller(Protocol):
-    def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Any: ...
+    def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Decision: ...
 
 
 class Flight(Protocol):
@@ -269,6 +249,7 @@ class RunResult:
     status: str = "ok"  # ok (mission time over), aborted, stuck, failed, interrupted
     reason: str = ""
     served: list[Served] = field(default_factory=list)
+    deferred: list[Deferral] = field(default_factory=list)
     visited: list[Visit] = field(default_factory=list)
     planner_ms: list[float] = field(default_factory=list)
     decisions: list[dict[str, Any]] = field(default_factory=list)
@@ -354,7 +335,6 @@ class MissionRunner:
         cell, pose = self._mocap_cell(self.mission.vehicle.start)
         res.visited.append(Visit(cell, arrival_t))
         used_obs_t = -1.0
-        previous: dict[Cell, str] | None = None
         retry_until: float | None = None
         step = 0
         while self.clock.now_s() < t_end:
@@ -368,10 +348,7 @@ class MissionRunner:
                 log.error(res.reason)
                 return
             used_obs_t = obs.t_s
-            sensed = latch_serviced(
-                self.mission, cell, sensed_window(self.mission, cell, obs), previous
-            )
-            previous = sensed
+            sensed = sensed_window(self.mission, cell, obs)
             t0 = time.perf_counter()
             decision = self.controller.decide(cell, sensed)
             plan_ms = (time.perf_counter() - t0) * 1e3
@@ -392,8 +369,8 @@ class MissionRunner:
             res.decisions.append(doc)
             if self.on_decision is not None:
                 self.on_decision(doc)
-            for request in doc["serviced"]:
-                res.served.append(Served(request, cell, now))
+            res.served.extend(Served(request, cell, now) for request in decision.serviced)
+            res.deferred.extend(Deferral(x.request, x.cell, x.why, now) for x in decision.deferred)
             self._report(step, doc, now - res.t_takeoff_s)
             step += 1
             if doc["status"] == "aborted" and "unknown" in sensed.values():

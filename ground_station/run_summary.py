@@ -13,6 +13,12 @@ Design decisions:
   cell was ever present.
 * ``visited`` lists the cells the flight interface reported reached (one per decision),
   not raw mocap cell changes, which flicker at cell borders.
+* ``served`` lists every request the planner reported served, in order, whatever the
+  priorities: a lower-priority request served before a higher one was in sight is served
+  like any other (the paper's Sec. V-C: the vehicle serves what it sees, as it sees it).
+* ``deferred`` (adaptive planner mode) lists each ``(request, cell)`` that decisions left
+  out of the local specification, once, with the latest reason, the first and last time
+  and how many decisions deferred it, and whether it was served afterwards.
 """
 
 from __future__ import annotations
@@ -32,6 +38,16 @@ from rhtl.mission import AfterVisit, AtTime, Mission
 class Served:
     request: str
     cell: Cell
+    t_s: float
+
+
+@dataclass(frozen=True)
+class Deferral:
+    """A service request in sight that one decision left out of φ_l, and why."""
+
+    request: str
+    cell: Cell
+    why: str
     t_s: float
 
 
@@ -153,6 +169,27 @@ def percentiles_ms(values_ms: Sequence[float]) -> dict[str, float | None]:
     return {"p50": round(rank(0.50), 3), "p99": round(rank(0.99), 3), "max": round(v[-1], 3)}
 
 
+def deferred_summary(
+    deferred: Sequence[Deferral], served: Sequence[Served]
+) -> list[dict[str, Any]]:
+    """One entry per deferred ``(request, cell)``, in order of first deferral."""
+    out: dict[tuple[str, Cell], dict[str, Any]] = {}
+    for d in deferred:
+        e = out.setdefault(
+            (d.request, d.cell),
+            {"request": d.request, "cell": list(d.cell), "first_t_s": round(d.t_s, 3)},
+        )
+        e["why"] = d.why
+        e["last_t_s"] = round(d.t_s, 3)
+        e["decisions"] = e.get("decisions", 0) + 1
+    for (request, cell), e in out.items():
+        e["served_after"] = any(
+            s.request == request and s.cell == cell and round(s.t_s, 3) >= e["last_t_s"]
+            for s in served
+        )
+    return list(out.values())
+
+
 def build_summary(
     *,
     mission: Mission,
@@ -167,6 +204,7 @@ def build_summary(
     sim_s: float,
     status: str,
     reason: str = "",
+    deferred: Sequence[Deferral] = (),
     extra: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The ``summary.json`` document (fields as issue 7 lists them, plus status/reason)."""
@@ -180,6 +218,7 @@ def build_summary(
             {"request": s.request, "cell": list(s.cell), "t_s": round(s.t_s, 3)} for s in served
         ],
         "static_word": [s.request for s in served if s.request in static],
+        "deferred": deferred_summary(deferred, served),
         "visited": [{"cell": list(v.cell), "t_s": round(v.t_s, 3)} for v in visited],
         "violations": violations,
         "min_distance_to_avoid_m": None if min_d is None else round(min_d, 4),

@@ -23,15 +23,25 @@ Design decisions:
   window moved), as long as nothing new is sensed and the rest of the path is not known
   to be unsafe; the paper replans without the request and can flip back and forth at the
   edge of the window.
+* **Serviced means gone, here and only here**
+  (:class:`~ground_station.planner.served_requests.ServedRequests`): the service request
+  on the vehicle's cell — as shown now, or as the previous decision saw it on the cell
+  just reached — is reported in ``Decision.serviced`` and leaves the window before Alg. 2
+  forms φ_l; it stays out until its cell is seen cleared. So the decision is the same
+  whether the floor still shows the colour (``rhtl plan``, a slow projector) or has
+  cleared it on entry (the SITL), and ``rhtl replay`` reproduces it from the same inputs.
+* **Deferral (adaptive mode only)**: when no plan meets φ_l, the service requests that
+  stop it are dropped from φ_l for this decision, greedily in priority order, and listed
+  in ``Decision.deferred`` with the reason (:mod:`~ground_station.planner.deferral`); the
+  next decision tries them again. The paper mode aborts (line 22), and every abort says
+  exactly why: no way to the accepting states of G, the vehicle on an avoidance cell,
+  walled in (naming the cells that close it off), or which request cannot be served.
 * ``decide`` is a pure deterministic function of the controller's state and its inputs:
   no clocks, no randomness, so replaying recorded ``(cell, sensed)`` inputs reproduces
-  every decision.
+  every decision. :meth:`RecedingHorizonController.memory` is that state, hashable.
 * ``sensed`` maps window cells to a dynamic request name, ``"free"`` or ``"unknown"``;
   missing window cells are unknown; unknown cells are avoided (except the vehicle's own
   cell). What the camera reports on a static cell is ignored: T owns those cells.
-* The served dynamic requests are not remembered: a served request disappears from the
-  floor, and a request is reported served whenever the vehicle decides at a cell the
-  sensed map shows holding it.
 * Candidates are ranked by ``d_plan`` (Alg. 3 line 16), then by the order of ``g_next``
   among the successors of ``g_cur`` (the paper's outer loop keeps the first strict
   minimum), then (adaptive mode) by the smaller ``d_cell``, then by the length of the
@@ -47,13 +57,23 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Literal
 
 from ground_station.planner.automata import Buchi, Dfa
+from ground_station.planner.deferral import (
+    Deferred,
+    connected,
+    keep_in_priority_order,
+    passable_cells,
+    walls_of,
+    why_deferred,
+)
 from ground_station.planner.global_product import GState, build_global_product, potential
 from ground_station.planner.known_map import INF, KnownMap, ManhattanDistance
 from ground_station.planner.local_formula import LocalFormulaCache
 from ground_station.planner.local_product import DfaTables, LocalPlan, search_local_product
-from ground_station.planner.local_system import build_local_system, build_window
+from ground_station.planner.local_system import Window, build_local_system, build_window
+from ground_station.planner.served_requests import ServedRequests
 from ground_station.planner.transition_system import (
     EPSILON,
     build_transition_system,
@@ -62,7 +82,9 @@ from ground_station.planner.transition_system import (
 from rhtl.grid import Cell
 from rhtl.mission import Mission
 
-HEURISTICS = ("adaptive", "manhattan")
+Heuristic = Literal["adaptive", "manhattan"]
+DecisionStatus = Literal["ok", "aborted", "stuck"]
+HEURISTICS: tuple[Heuristic, ...] = ("adaptive", "manhattan")
 STUCK_REPEATS = 3
 FREE = "free"
 UNKNOWN = "unknown"
@@ -76,14 +98,20 @@ class Unsatisfiable(Exception):
 
 @dataclass(frozen=True)
 class Decision:
-    cell: Cell
-    next_cell: Cell
+    """One online step of Alg. 3."""
+
+    cell: Cell  # where the vehicle decided
+    next_cell: Cell  # cell_next*; the vehicle's cell when aborted
     target_cell: Cell  # g_next*[0]; the current G cell when aborted
     d_star: float  # inf when aborted
-    status: str  # "ok" | "aborted" | "stuck"
-    reason: str
-    serviced: tuple[str, ...]
+    status: DecisionStatus
+    reason: str  # why, when not "ok"
+    serviced: tuple[str, ...]  # requests served by being at `cell` (static first)
     g_state: str  # g_cur after the step
+    deferred: tuple[Deferred, ...] = ()  # service requests in sight left out of φ_l
+
+
+Plan = tuple[float, LocalPlan, GState]  # (d_plan, local plan, g_next)
 
 
 def format_g_state(g: GState) -> str:
@@ -106,7 +134,7 @@ class RecedingHorizonController:
     def __init__(
         self,
         mission: Mission,
-        heuristic: str = "adaptive",
+        heuristic: Heuristic | str = "adaptive",
         *,
         to_buchi: Callable[[str], Buchi] | None = None,
         to_dfa: Callable[[str], Dfa] | None = None,
@@ -151,6 +179,7 @@ class RecedingHorizonController:
         self._tables: dict[int, DfaTables] = {}
         self._seen: dict[tuple, int] = {}
         self._commit: _Commitment | None = None
+        self._served = ServedRequests(self._service)
 
     # ------------------------------------------------------------------ online part
     def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Decision:
@@ -158,23 +187,28 @@ class RecedingHorizonController:
         m = self.mission
         if not m.grid.contains(cell):
             raise ValueError(f"cell {cell} is outside the {m.grid.size[0]}x{m.grid.size[1]} grid")
-        window, dynamic_labels, unknown = self._read_window(cell, sensed)
+        as_sensed, unknown, known = self._read_window(cell, sensed)
+        served, labels = self._served.visit(cell, as_sensed, known)
+        window = build_window(cell, m.vehicle.sensing, m.grid, self._qt_set, labels, unknown)
         if isinstance(self.metric, KnownMap):
-            avoid_cells = [c for c, r in dynamic_labels.items() if r in self._avoid]
+            avoid_cells = [c for c, r in labels.items() if r in self._avoid]
             seen = [c for c in window.all_cells if c not in unknown]
             if self.metric.observe(avoid_cells, seen):
                 ts = build_transition_system(m, self.metric)
                 if ts.weights != self.ts.weights:  # re-weight G only when T changed
                     self.ts = ts
                     self.pot = potential(self.g, ts)
-        serviced = self._serviced(cell, dynamic_labels)
+        static = self._static_label.get(cell)
+        serviced = ((static,) if static is not None else ()) + served
         g_before = self.g_cur
-        best = self._follow_commitment(cell, window, dynamic_labels, unknown)
+        deferred: tuple[Deferred, ...] = ()
+        best = self._follow_commitment(cell, window, labels, unknown)
         if best is None:
-            best = self._best_plan(window)
-            self._commit = (
-                self._commitment_for(best, dynamic_labels) if self._count_local_length else None
-            )
+            present = frozenset(labels.values())
+            best = self._best_plan(window, present)
+            if best is None and self._count_local_length:
+                best, deferred = self._defer(window, labels, unknown)
+            self._commit = self._commitment_for(best, labels) if self._count_local_length else None
         if best is None:
             return Decision(
                 cell=cell,
@@ -182,14 +216,14 @@ class RecedingHorizonController:
                 target_cell=g_before[0],
                 d_star=INF,
                 status="aborted",
-                reason=self._abort_reason(cell),
+                reason=self._abort_reason(window, labels, unknown),
                 serviced=serviced,
                 g_state=format_g_state(g_before),
             )
         d_plan, plan, g_next = best
         if plan.next_cell == g_next[0]:
             self.g_cur = g_next  # line 23
-        status, reason = self._progress(cell, g_before, dynamic_labels, unknown)
+        status, reason = self._progress(cell, g_before, labels, unknown)
         return Decision(
             cell=cell,
             next_cell=plan.next_cell,
@@ -199,13 +233,30 @@ class RecedingHorizonController:
             reason=reason,
             serviced=serviced,
             g_state=format_g_state(self.g_cur),
+            deferred=deferred,
+        )
+
+    def memory(self) -> tuple:
+        """Everything :meth:`decide` depends on besides its inputs, hashable (for tests
+        that detect a closed loop repeating itself). The stuck counter is left out."""
+        c = self._commit
+        return (
+            self.g_cur,
+            self.metric.version,
+            self._served.memory(),
+            None if c is None else (c.path, c.serves, c.g_next, c.d_plan),
         )
 
     # ------------------------------------------------------------------ internals
-    def _read_window(self, cell: Cell, sensed: Mapping[Cell, str]):
+    def _read_window(
+        self, cell: Cell, sensed: Mapping[Cell, str]
+    ) -> tuple[dict[Cell, str], frozenset[Cell], frozenset[Cell]]:
+        """(dynamic labels as sensed, unknown cells removed from U, cells whose label is
+        known). The vehicle's own cell is never removed, even when unknown."""
         m = self.mission
         dynamic_labels: dict[Cell, str] = {}
         unknown: set[Cell] = set()
+        known: set[Cell] = set()
         for c in m.grid.window(cell, m.vehicle.sensing):
             if c in self._qt_set:
                 continue
@@ -215,33 +266,37 @@ class RecedingHorizonController:
             elif value == UNKNOWN:
                 if c != cell:
                     unknown.add(c)
+                continue
             elif value != FREE and value not in self._static_names:
                 raise ValueError(
                     f"sensed value {value!r} at cell {c} is not a request of the mission, 'free' or 'unknown'"
                 )
-        window = build_window(
-            cell, m.vehicle.sensing, m.grid, self._qt_set, dynamic_labels, frozenset(unknown)
-        )
-        return window, dynamic_labels, frozenset(unknown)
+            known.add(c)
+        return dynamic_labels, frozenset(unknown), frozenset(known)
 
-    def _serviced(self, cell: Cell, dynamic_labels: Mapping[Cell, str]) -> tuple[str, ...]:
-        out = []
-        if cell in self._static_label:
-            out.append(self._static_label[cell])
-        r = dynamic_labels.get(cell)
-        if r is not None and r in self._service:
-            out.append(r)
-        return tuple(out)
+    def _candidates(self) -> list[GState]:
+        """The successors g_next of g_cur that can still reach F_G (Alg. 3 line 11)."""
+        fd, c_cur = self.pot.fd, self.g_cur[0]
+        return [
+            g
+            for g in self.g.successors[self.g_cur]
+            if fd[g] != INF and (c_cur, g[0]) in self.ts.weights
+        ]
 
-    def _best_plan(self, window) -> tuple[float, LocalPlan, GState] | None:
+    def _best_plan(self, window: Window, present: frozenset[str]) -> Plan | None:
+        """Lines 10-20 for φ_l over the requests ``present``; None when d* = ∞."""
         fd = self.pot.fd
         c_cur = self.g_cur[0]
+        _, dfa = self._formulas.get(present)
+        tables = self._tables.get(id(dfa))
+        if tables is None:
+            tables = self._tables[id(dfa)] = DfaTables(dfa)
         plans_by_variant: dict[Cell | None, list[LocalPlan]] = {}
         # per c_next: the best plan by (d_cell, length, end cell); it does not depend on
         # the Büchi half of g_next, so it is computed once per cell
         best_for_cell: dict[Cell, tuple[float, float, int, Cell, LocalPlan] | None] = {}
         best_key: tuple | None = None
-        best: tuple[float, LocalPlan, GState] | None = None
+        best: Plan | None = None
         for order, g_next in enumerate(self.g.successors[self.g_cur]):
             f = fd[g_next]
             c_next = g_next[0]
@@ -252,10 +307,6 @@ class RecedingHorizonController:
                 plans = plans_by_variant.get(variant)
                 if plans is None:
                     u = build_local_system(window, c_cur, c_next)
-                    _, dfa = self._formulas.get(u.props())
-                    tables = self._tables.get(id(dfa))
-                    if tables is None:
-                        tables = self._tables[id(dfa)] = DfaTables(dfa)
                     plans = list(search_local_product(u, tables).values())
                     plans_by_variant[variant] = plans
                 dists = self.metric.distances([p.end_cell for p in plans], c_next)
@@ -282,15 +333,62 @@ class RecedingHorizonController:
                 best_key, best = key, (d_plan, plan, g_next)
         return best
 
-    def _commitment_for(self, best, dynamic_labels) -> _Commitment | None:
+    def _defer(
+        self, window: Window, labels: Mapping[Cell, str], unknown: frozenset[Cell]
+    ) -> tuple[Plan | None, tuple[Deferred, ...]]:
+        """Adaptive mode, φ_l infeasible: keep the service requests in sight greedily in
+        priority order, defer the others (:mod:`~ground_station.planner.deferral`)."""
+        avoid_present = frozenset(r for r in labels.values() if r in self._avoid)
+        plans: dict[frozenset[str], Plan | None] = {}
+
+        def feasible(kept: frozenset[str]) -> bool:
+            plans[kept] = self._best_plan(window, avoid_present | kept)
+            return plans[kept] is not None
+
+        services = [r for r in labels.values() if r in self._service]
+        kept, names = keep_in_priority_order(services, self.mission.spec.priority, feasible)
+        best = plans[kept] if kept else self._best_plan(window, avoid_present)
+        if best is None:
+            return None, ()  # walled in whatever is served: an abort, explained as such
+        return best, self._explain_deferred(window, labels, unknown, kept, names)
+
+    def _explain_deferred(
+        self,
+        window: Window,
+        labels: Mapping[Cell, str],
+        unknown: frozenset[Cell],
+        kept: frozenset[str],
+        names: tuple[str, ...],
+    ) -> tuple[Deferred, ...]:
+        prio = self.mission.spec.priority
+        passable = passable_cells(self._u_cells(window), labels, self._avoid, window.center)
+        from_center = connected(window, [window.center], passable)
+        out: list[Deferred] = []
+        for r in names:
+            cells = sorted(c for c, lab in labels.items() if lab == r)
+            waits_for = sorted((h for h in kept if prio[h] < prio[r]), key=lambda h: (prio[h], h))
+            why = why_deferred(r, cells, window, passable, from_center, labels, unknown, waits_for)
+            out.extend(Deferred(r, c, why) for c in cells)
+        return tuple(out)
+
+    def _u_cells(self, window: Window) -> frozenset[Cell]:
+        """The cells of U for any of the candidates g_next (Alg. 1 lines 1-4)."""
+        cells = set(window.free_cells)
+        c_cur = self.g_cur[0]
+        if window.center == c_cur:
+            cells.add(c_cur)
+        cells.update(g[0] for g in self._candidates() if window.contains(g[0]))
+        return frozenset(cells)
+
+    def _commitment_for(self, best, labels) -> _Commitment | None:
         if best is None:
             return None
         d_plan, plan, g_next = best
         path = plan.cells()[1:]
-        serves = frozenset((c, r) for c in path if (r := dynamic_labels.get(c)) in self._service)
+        serves = frozenset((c, r) for c in path if (r := labels.get(c)) in self._service)
         return _Commitment(path, serves, g_next, d_plan) if serves else None
 
-    def _follow_commitment(self, cell, window, dynamic_labels, unknown):
+    def _follow_commitment(self, cell, window, labels, unknown):
         """Adaptive mode: keep to a plan that serves a request the vehicle has just lost
         from view, instead of replanning without it (which flips back and forth at the
         window's edge). Dropped as soon as anything new is seen or the path is unsafe."""
@@ -307,24 +405,24 @@ class RecedingHorizonController:
         pending = {(pc, r) for pc, r in c.serves if pc in on_path}
         if not any(not window.contains(pc) for pc, _ in pending):
             return None  # nothing lost from view: plan afresh
-        if any(window.contains(pc) and dynamic_labels.get(pc) != r for pc, r in pending):
+        if any(window.contains(pc) and labels.get(pc) != r for pc, r in pending):
             return None  # a request on the path is gone
-        for pc, r in dynamic_labels.items():
+        for pc, r in labels.items():
             if r in self._service and pc != cell and (pc, r) not in pending:
                 return None  # a request the plan does not serve: plan afresh
         known_avoid = self.metric.avoid_cells if isinstance(self.metric, KnownMap) else frozenset()
         for pc in remaining:
-            if pc in known_avoid or pc in unknown or dynamic_labels.get(pc) in self._avoid:
+            if pc in known_avoid or pc in unknown or labels.get(pc) in self._avoid:
                 return None
         self._commit = _Commitment(remaining, c.serves, c.g_next, c.d_plan)
         plan = LocalPlan(end_cell=remaining[-1], length=len(remaining), next_cell=remaining[0])
         return c.d_plan, plan, c.g_next
 
-    def _progress(self, cell, g_before, dynamic_labels, unknown) -> tuple[str, str]:
+    def _progress(self, cell, g_before, labels, unknown) -> tuple[DecisionStatus, str]:
         if self.g_cur in self.pot.accepting:
             self._seen.clear()
             return "ok", ""
-        key = (cell, g_before, frozenset(dynamic_labels.items()), unknown, self.metric.version)
+        key = (cell, g_before, frozenset(labels.items()), unknown, self.metric.version)
         n = self._seen.get(key, 0) + 1
         self._seen[key] = n
         if n > self.stuck_repeats:
@@ -335,16 +433,50 @@ class RecedingHorizonController:
             )
         return "ok", ""
 
-    def _abort_reason(self, cell: Cell) -> str:
-        where = f"at cell [{cell[0]}, {cell[1]}]"
+    def _abort_reason(
+        self, window: Window, labels: Mapping[Cell, str], unknown: frozenset[Cell]
+    ) -> str:
+        """Exactly why no local plan exists (Alg. 3 line 22)."""
+        cell = window.center
+        where = f"no feasible local plan at cell [{cell[0]}, {cell[1]}]"
+        g = format_g_state(self.g_cur)
         if self.pot.fd[self.g_cur] == INF:
             return (
-                f"no feasible local plan {where}: from G state {format_g_state(self.g_cur)} no accepting "
-                "state of G is reachable on the known map"
+                f"{where}: from G state {g} no accepting state of G is reachable on the known map"
             )
+        own = labels.get(cell)
+        if own in self._avoid:
+            return f"{where}: the vehicle's own cell shows avoidance request '{own}'"
+        avoid_present = frozenset(r for r in labels.values() if r in self._avoid)
+        if self._best_plan(window, avoid_present) is None:
+            targets = sorted({g_next[0] for g_next in self._candidates()})
+            for t in targets:  # an exit of U reachable, yet no plan: the known map's doing
+                cells = build_local_system(window, self.g_cur[0], t)
+                passable = passable_cells(cells.cells, labels, self._avoid, cell)
+                if set(cells.end_cells) & connected(window, [cell], passable):
+                    return (
+                        f"{where}: every exit of the sensing window the vehicle can reach is cut "
+                        f"off from the successors of G state {g} on the known map"
+                    )
+            passable = passable_cells(self._u_cells(window), labels, self._avoid, cell)
+            region = connected(window, [cell], passable)
+            inside = [t for t in targets if window.contains(t)]
+            towards = ", ".join(f"[{x}, {y}]" for x, y in inside)
+            if len(inside) < len(targets):
+                towards += (" or " if towards else "") + "the edge of the sensing window"
+            return (
+                f"{where}: walled in: no path inside the sensing window leads towards {towards} "
+                f"(closed off by {walls_of(window, region, passable, labels, unknown)})"
+            )
+        # the avoidance part alone has a plan: the service requests make φ_l infeasible
+        deferred = self._defer(window, labels, unknown)[1]
+        what = "; ".join(
+            f"'{d.request}' at [{d.cell[0]}, {d.cell[1]}] is {d.why}" for d in deferred
+        )
         return (
-            f"no feasible local plan {where}: no path in the sensing window satisfies the local "
-            f"specification and leads towards a successor of G state {format_g_state(self.g_cur)}"
+            f"{where}: the local specification cannot be met inside the sensing window: {what} "
+            "(the paper's planner aborts here, Alg. 3 line 22; --heuristic adaptive defers "
+            "such a request)"
         )
 
     def _unsat_reason(self, why: str) -> str:

@@ -31,17 +31,18 @@ def run_grid(
     steps: int,
     ctl: RecedingHorizonController | None = None,
     stop_on_status: bool = True,
+    shown_after_service: int = 1,
 ) -> Run:
     ctl = ctl or RecedingHorizonController(mission, heuristic)
-    world = GridWorld(mission)
+    world = GridWorld(mission, shown_after_service=shown_after_service)
     run = Run()
     cell = mission.vehicle.start
     for k in range(steps):
         run.floors.append(world.floor(k))
+        world.visit(k, cell)
         sensed = world.sense(k, cell)
         run.sensed.append(sensed)
         d = ctl.decide(cell, sensed)
-        world.visit(k, cell)
         run.decisions.append(d)
         if d.status != "ok" and stop_on_status:
             break

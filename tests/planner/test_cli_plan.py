@@ -29,11 +29,19 @@ def test_paper_mission_json_lines(capsys, tmp_path):
     steps, status = lines[:-1], lines[-1]
     assert len(steps) == 30 and [s["step"] for s in steps] == list(range(30))
     assert steps[0] == {**steps[0], "cell": [3, 1], "serviced": ["photo"], "target": [5, 10]}
-    assert set(steps[0]) == {"step", "cell", "serviced", "target", "d_star", "plan_ms"}
+    assert set(steps[0]) == {"step", "cell", "serviced", "target", "d_star", "deferred", "plan_ms"}
+    assert all(s["deferred"] == [] for s in steps)
     assert isinstance(steps[0]["d_star"], float) and steps[0]["plan_ms"] >= 0
     serviced = [r for s in steps for r in s["serviced"]]
     assert serviced[:4] == ["photo", "upload", "assist", "extinguish"]
-    assert status == {"status": "ok", "reason": "", "steps": 30, "seed": 0}
+    assert status == {
+        "status": "ok",
+        "reason": "",
+        "steps": 30,
+        "seed": 0,
+        "served": len(serviced),
+        "deferred": 0,
+    }
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -55,22 +63,51 @@ def test_unsatisfiable_exit_3(capsys):
     assert "survey" in err and len(err.strip().splitlines()) == 1
 
 
-def test_aborted_exit_4(capsys, tmp_path):
+WALLED = (
+    "[grid]\nsize = [9, 9]\n[static]\na = [[0, 0]]\nb = [[8, 8]]\n[vehicle]\nstart = [0, 0]\n"
+    'sensing = [5, 5]\n[spec]\nglobal = "[]<> a && []<> b"\navoid = ["unsafe"]\n'
+    'service = { assist = 0 }\n[colors]\na = "#101010"\nb = "#202020"\n'
+    '[[dynamic]]\nrequest = "assist"\ncells = [[2, 4]]\n'
+    '[[dynamic]]\nrequest = "unsafe"\ncells = [[1, 4], [3, 4], [2, 3], [2, 5]]\n'
+)
+
+
+def test_walled_in_request_aborts_in_paper_mode_naming_it(capsys, tmp_path):
     # a survivor walled in by unsafe cells: once in sight, Alg. 2 demands <> assist,
-    # no local plan exists (Alg. 3 line 22) and the run stops with the cell named
+    # no local plan exists (Alg. 3 line 22) and the paper's run stops, saying why
     p = tmp_path / "walled.toml"
-    p.write_text(
-        "[grid]\nsize = [9, 9]\n[static]\na = [[0, 0]]\nb = [[8, 8]]\n[vehicle]\nstart = [0, 0]\n"
-        'sensing = [5, 5]\n[spec]\nglobal = "[]<> a && []<> b"\navoid = ["unsafe"]\n'
-        'service = { assist = 0 }\n[colors]\na = "#101010"\nb = "#202020"\n'
-        '[[dynamic]]\nrequest = "assist"\ncells = [[2, 4]]\n'
-        '[[dynamic]]\nrequest = "unsafe"\ncells = [[1, 4], [3, 4], [2, 3], [2, 5]]\n'
-    )
-    code, lines, _ = _run(capsys, p, "--steps", 60)
+    p.write_text(WALLED)
+    code, lines, _ = _run(capsys, p, "--steps", 60, "--heuristic", "manhattan")
     assert code == 4
     status = lines[-1]
     assert status["status"] == "aborted" and "no feasible local plan at cell" in status["reason"]
+    # seen from [0, 2] (window x 0..2, y 0..4): the two unsafe cells in sight close it off
+    assert lines[-2]["cell"] == [0, 2]
+    assert (
+        "'assist' at [2, 4] is walled in: no path inside the sensing window reaches it "
+        "(closed off by unsafe at [1, 4], [2, 3])"
+    ) in status["reason"]
     assert lines[-2]["d_star"] is None and status["steps"] == len(lines) - 1
+
+
+def test_walled_in_request_is_deferred_in_adaptive_mode(capsys, tmp_path):
+    p = tmp_path / "walled.toml"
+    p.write_text(WALLED)
+    code, lines, _ = _run(capsys, p, "--steps", 60)
+    assert code == 0 and lines[-1]["status"] == "ok" and lines[-1]["deferred"] == 1
+    steps = lines[:-1]
+    deferring = [s for s in steps if s["deferred"]]
+    assert deferring, "the walled-in survivor was never deferred"
+    for s in deferring:
+        assert s["d_star"] is not None
+        (d,) = s["deferred"]
+        assert d["request"] == "assist" and d["cell"] == [2, 4]
+        assert d["why"].startswith("walled in")
+    # deferred exactly while it is in sight
+    in_sight = [s for s in steps if abs(s["cell"][0] - 2) <= 2 and abs(s["cell"][1] - 4) <= 2]
+    assert [s["step"] for s in in_sight] == [s["step"] for s in deferring]
+    served = [r for s in steps for r in s["serviced"]]
+    assert served.count("a") >= 2 and served.count("b") >= 2  # the mission goes on
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,6 @@ different controller yields the first difference."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -18,6 +17,7 @@ from ground_station.mission_runner import (
     select_observation,
     sensed_window,
 )
+from ground_station.planner.controller import Decision
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RunRecorder, read_recording
 from rhtl.clock import ManualClock
 from rhtl.messages import CellObservation, MocapPose, Observation
@@ -47,35 +47,31 @@ cells = [[2, 1]]
 """
 
 
-@dataclass(frozen=True)
-class FakeDecision:
-    cell: tuple[int, int]
-    next_cell: tuple[int, int]
-    target_cell: tuple[int, int]
-    d_star: float
-    status: str
-    reason: str
-    serviced: tuple[str, ...]
+def FakeDecision(cell, next_cell, target_cell, d_star, status, reason, serviced) -> Decision:
+    return Decision(cell, next_cell, target_cell, d_star, status, reason, serviced, g_state="")
 
 
 class ShuttleController:
     """Shuttles between photo and upload, steps around sensed unsafe cells, serves sensed
-    assist first. Has memory (the current goal), like the real one."""
+    assist first. Has memory (the current goal, the window it saw last), like the real one."""
 
     def __init__(self, mission, bias: int = 0) -> None:
         self.goals = [cells[0] for _, cells in mission.static]
         self.names = [name for name, _ in mission.static]
         self.goal = 0
         self.bias = bias
+        self.previous: dict = {}
 
     def decide(self, cell, sensed):
         serviced: list[str] = []
         if cell == self.goals[self.goal]:
             serviced.append(self.names[self.goal])
             self.goal = (self.goal + 1) % len(self.goals)
-        if sensed.get(cell) == "assist":  # like the real planner: served where sensed
+        # like the real planner: served by being there, seen now or on the way in
+        if "assist" in (sensed.get(cell), self.previous.get(cell)):
             serviced.append("assist")
-        assists = sorted(c for c, lab in sensed.items() if lab == "assist" and c != cell)
+        self.previous = {c: lab for c, lab in sensed.items() if c != cell}
+        assists = sorted(c for c, lab in self.previous.items() if lab == "assist")
         target = assists[0] if assists else self.goals[self.goal]
         options = [(cell[0] + dx, cell[1] + dy) for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))]
         options = [c for c in options if c in sensed and sensed[c] not in ("unsafe", "unknown")]
@@ -90,7 +86,7 @@ class FakeWorld:
     """Flight + camera: flying moves the mocap pose to the target's centre over 1 s of clock
     time, and the 'camera' then reports the window from the floor truth. Like the SITL, a
     service request is cleared from the floor as soon as the vehicle enters its cell, so
-    only the runner's service latch lets the planner count it."""
+    the controller must count it from what it saw before arriving."""
 
     def __init__(self, mission, clock, poses, observations, recorder) -> None:
         self.mission, self.clock, self.poses, self.obs, self.recorder = (
