@@ -4,8 +4,10 @@ appearing on the mission's schedule and perfect sensing inside the window.
 Design decisions:
 
 * Time is the planner step k (step 0 is the start cell). ``at_step = k`` is present from
-  step k on: the decision taken at step k senses it. ``after_visit = c`` is present from
-  the step after the vehicle first reaches c.
+  step k on: the decision taken at step k senses it. ``after_visit = c`` is present once
+  the vehicle has first reached c: the decision taken on c senses it, as in flight (the
+  SITL's floor changes on entry, the planner senses after arrival), so ``rhtl plan``
+  and ``rhtl run`` see the same windows.
 * ``at_s = t`` is for timed runs. Without a nominal step duration the world refuses such
   a mission (:class:`TimedTriggerError`, the CLI turns it into exit status 2); given
   ``step_s`` it is present from step ``ceil(t / step_s)`` on.
@@ -71,8 +73,7 @@ class GridWorld:
             return s
         a = self.mission.dynamic[i].appear
         assert isinstance(a, AfterVisit)
-        k = self._first_visit.get(a.cell)
-        return None if k is None else k + 1
+        return self._first_visit.get(a.cell)
 
     def _floor_entries(self, step: int) -> dict[Cell, int]:
         out: dict[Cell, int] = {}

@@ -106,6 +106,7 @@ def check_run(mission, heuristic, steps):
                 assert holds_on_lasso(mission.spec.global_formula, prefix, loop), (prefix, loop)
                 checked = True
         seen.setdefault(key, k)
+        world.visit(k, cell)
         sensed = world.sense(k, cell)
         d = ctl.decide(cell, sensed)
         # a lower-priority request is entered only if no higher one was in sight before
@@ -113,7 +114,6 @@ def check_run(mission, heuristic, steps):
         if here in PRIO and prev_sensed is not None:
             higher = [r for r in prev_sensed.values() if r in PRIO and PRIO[r] < PRIO[here]]
             assert not higher, f"step {k}: entered {here} with {higher} in sight"
-        world.visit(k, cell)
         if cell in qt:
             word.append(labels[cell])
             word_steps.add(k)

@@ -329,3 +329,50 @@ def test_request_at_the_window_edge_paper_flips_adaptive_commits():
     adaptive = run_grid(m, "adaptive", 100)
     assert all(d.status == "ok" for d in adaptive.decisions) and len(adaptive.decisions) == 100
     assert any(r == "assist" for _, r in adaptive.serviced)
+
+
+# ------------------------------------------------------------------------ served requests
+def test_served_request_is_gone_until_its_cell_is_seen_cleared():
+    from ground_station.planner.served_requests import ServedRequests
+
+    memo = ServedRequests({"assist", "extinguish"})
+    window = [(x, 0) for x in range(5)]
+    # seen two cells away, then reached: the camera (SITL) already shows the cell cleared
+    assert memo.visit((0, 0), {(2, 0): "assist"}, window) == ((), {(2, 0): "assist"})
+    assert memo.visit((1, 0), {(2, 0): "assist"}, window)[1] == {(2, 0): "assist"}
+    assert memo.visit((2, 0), {}, window) == (("assist",), {})
+    # a slow projector: still shown on arrival and after leaving; served once, then gone
+    memo = ServedRequests({"assist"})
+    assert memo.visit((2, 0), {(2, 0): "assist", (4, 0): "unsafe"}, window) == (
+        ("assist",),
+        {(4, 0): "unsafe"},
+    )
+    assert memo.visit((2, 0), {(2, 0): "assist"}, window) == ((), {})  # hovering
+    assert memo.visit((3, 0), {(2, 0): "assist"}, window) == ((), {})
+    assert memo.visit((3, 0), {(2, 0): "assist"}, [c for c in window if c != (2, 0)]) == ((), {})
+    # seen cleared: a request shown there later is a new one
+    assert memo.visit((3, 0), {}, window) == ((), {})
+    assert memo.visit((3, 0), {(2, 0): "assist"}, window) == ((), {(2, 0): "assist"})
+    assert memo.visit((2, 0), {}, window) == (("assist",), {})
+
+
+def test_decision_is_the_same_whether_the_served_colour_shows_or_not():
+    m = mission(
+        w=9,
+        h=3,
+        static="a = [[0, 1]]\nb = [[8, 1]]",
+        start="[0, 1]",
+        formula="[]<> a && []<> b",
+        extra='[[dynamic]]\nrequest = "extinguish"\ncells = [[3, 1]]\n'
+        '[[dynamic]]\nrequest = "assist"\ncells = [[5, 1]]\n',
+    )
+    runs = [run_grid(m, h, 40, shown_after_service=n) for h in ("adaptive",) for n in (0, 1, 4)]
+    first = [(d.cell, d.next_cell, d.target_cell, d.d_star, d.serviced) for d in runs[0].decisions]
+    for run in runs[1:]:
+        assert [
+            (d.cell, d.next_cell, d.target_cell, d.d_star, d.serviced) for d in run.decisions
+        ] == first
+    assert [r for _, r in runs[0].serviced if r in ("assist", "extinguish")] == [
+        "extinguish",
+        "assist",
+    ]
