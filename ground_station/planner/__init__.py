@@ -10,6 +10,8 @@ Each definition of Ulusoy, Marrazzo and Belta (RSS 2013) has a module named afte
 * :mod:`.local_formula` — φ_l, the local formula from the sensed requests (Alg. 2).
 * :mod:`.local_product` — L = U ⊗ A and its search (Alg. 3, lines 10–21).
 * :mod:`.controller` — the receding-horizon controller (Alg. 3).
+* :mod:`.served_requests` — "serviced means gone": the requests served at a decision, out of φ_l.
+* :mod:`.deferral` — service requests no local plan can serve (adaptive mode) and why an abort.
 * :mod:`.known_map` — the adaptive mode's memory of sensed avoidance cells and its distances.
 * :mod:`.graph_search` — the graph toolbox they share (Tarjan, reachability, exploration).
 """

@@ -9,11 +9,13 @@ import pytest
 
 from ground_station.run_summary import (
     AvoidTimeline,
+    Deferral,
     Served,
     Visit,
     avoid_timeline_from_floor,
     avoid_timeline_from_mission,
     build_summary,
+    deferred_summary,
     distance_to_cell_m,
     percentiles_ms,
     track_safety,
@@ -151,3 +153,33 @@ def test_summary_fields(mission) -> None:
     assert doc["served"][1] == {"request": "assist", "cell": [3, 0], "t_s": 4.0}
     assert doc["visited"] == [{"cell": [0, 0], "t_s": 1.0}, {"cell": [1, 0], "t_s": 2.0}]
     assert doc["min_distance_to_avoid_m"] == pytest.approx(math.hypot(1.5, 1.5), abs=1e-3)
+    assert doc["deferred"] == []
+
+
+def test_deferred_summary_one_entry_per_request_and_cell() -> None:
+    deferred = [
+        Deferral("assist", (2, 4), "walled in: first", 3.0),
+        Deferral("extinguish", (5, 5), "in the way", 3.0),
+        Deferral("assist", (2, 4), "walled in: later", 5.0),
+    ]
+    served = [Served("extinguish", (5, 5), 7.0), Served("assist", (2, 4), 2.0)]
+    assert deferred_summary(deferred, served) == [
+        {
+            "request": "assist",
+            "cell": [2, 4],
+            "first_t_s": 3.0,
+            "why": "walled in: later",
+            "last_t_s": 5.0,
+            "decisions": 2,
+            "served_after": False,  # served before it was deferred, not after
+        },
+        {
+            "request": "extinguish",
+            "cell": [5, 5],
+            "first_t_s": 3.0,
+            "why": "in the way",
+            "last_t_s": 3.0,
+            "decisions": 1,
+            "served_after": True,
+        },
+    ]
