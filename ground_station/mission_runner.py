@@ -423,6 +423,7 @@ class MissionRunner:
             f"[{t_rel_s:7.1f} s] step {step:4d} cell {tuple(doc['input_cell'])} -> "
             f"{tuple(doc['next_cell']) if doc['next_cell'] else '-'}  target "
             f"{tuple(target) if target else '-'}  served {len(self.result.served)} ({served})"
+            + "".join(f"  deferred {x['request']} at {x['cell']}" for x in doc["deferred"])
             + ("" if doc["status"] == "ok" else f"  {doc['status'].upper()}: {doc['reason']}")
         )
 

@@ -62,6 +62,22 @@ class Scenario:
         return parse_mission(self.text, source=f"{self.family}.toml")
 
 
+def wall_segments(
+    rng: random.Random, size: tuple[int, int], taken: set[Cell], segments: int, length: int
+) -> set[Cell]:
+    """Up to ``segments`` straight wall segments of 2..``length`` cells, off ``taken``."""
+    w, h = size
+    walls: set[Cell] = set()
+    for _ in range(rng.randint(0, segments)):
+        x, y = rng.randrange(w), rng.randrange(h)
+        dx, dy = rng.choice([(1, 0), (0, 1)])
+        for i in range(rng.randint(2, length)):
+            c = (x + i * dx, y + i * dy)
+            if 0 <= c[0] < w and 0 <= c[1] < h and c not in taken:
+                walls.add(c)
+    return walls
+
+
 def random_world(rng: random.Random, heuristic: str, steps: int = 120) -> World | None:
     """A random world and its undisturbed path; None when that run does not go well."""
     w, h = rng.randint(8, 14), rng.randint(8, 14)
@@ -73,14 +89,7 @@ def random_world(rng: random.Random, heuristic: str, steps: int = 120) -> World 
     static = {n: [cells.pop() for _ in range(rng.randint(1, 2))] for n in names}
     start = static["a"][0] if rng.random() < 0.5 else cells.pop()
     taken = {c for cs in static.values() for c in cs} | {start}
-    walls: set[Cell] = set()
-    for _ in range(rng.randint(0, 3)):
-        x, y = rng.randrange(w), rng.randrange(h)
-        dx, dy = rng.choice([(1, 0), (0, 1)])
-        for i in range(rng.randint(2, 5)):
-            c = (x + i * dx, y + i * dy)
-            if 0 <= c[0] < w and 0 <= c[1] < h and c not in taken:
-                walls.add(c)
+    walls = wall_segments(rng, (w, h), taken, segments=3, length=5)
     lines = [
         f"[grid]\nsize = [{w}, {h}]\ncell_m = 0.6",
         "[static]",

@@ -9,6 +9,7 @@ from __future__ import annotations
 import random
 
 import pytest
+from scenarios import wall_segments
 
 from ground_station.grid_world import GridWorld
 from ground_station.planner.controller import RecedingHorizonController, Unsatisfiable
@@ -36,14 +37,7 @@ def random_mission(rng: random.Random) -> str:
     static = {k: [free.pop() for _ in range(rng.randint(1, 2))] for k in kinds}
     start = free.pop()
     taken = {c for cs in static.values() for c in cs} | {start}
-    walls: set = set()
-    for _ in range(rng.randint(0, 4)):  # wall segments
-        x, y = rng.randrange(w), rng.randrange(h)
-        dx, dy = rng.choice([(1, 0), (0, 1)])
-        for i in range(rng.randint(2, 6)):
-            c = (x + i * dx, y + i * dy)
-            if 0 <= c[0] < w and 0 <= c[1] < h and c not in taken:
-                walls.add(c)
+    walls = wall_segments(rng, (w, h), taken, segments=4, length=6)
     rest = [c for c in free if c not in walls]
     shape = rng.choice(SHAPES)
     formula = shape.format(a=kinds[0], b=kinds[1], c=kinds[2])

@@ -376,3 +376,42 @@ def test_decision_is_the_same_whether_the_served_colour_shows_or_not():
         "extinguish",
         "assist",
     ]
+
+
+def test_deferred_request_is_taken_up_again_when_the_map_changes():
+    m = mission(w=9, h=9, static="a = [[0, 0]]\nb = [[8, 8]]", start="[0, 0]")
+    window = {(x, y): "free" for x in range(0, 5) for y in range(2, 7)}
+    walled = {**window, (2, 4): "assist", (1, 4): "unsafe", (3, 4): "unsafe", (2, 3): "unsafe"}
+    walled[(2, 5)] = "unsafe"
+    ctl = RecedingHorizonController(m, "adaptive")
+    d = ctl.decide((2, 2), {**walled, (2, 5): "unknown", (2, 6): "unknown"})
+    assert d.status == "ok" and [(x.request, x.cell) for x in d.deferred] == [("assist", (2, 4))]
+    assert "unsafe at [1, 4], [2, 3], [3, 4]" in d.deferred[0].why
+    # the same cell again: the wall at (2, 3) is seen free now, the survivor is taken up
+    d = ctl.decide((2, 2), {**walled, (2, 3): "free"})
+    assert d.deferred == () and d.next_cell == (2, 3)
+    # closed off only by unknown cells: deferred, and served once they are seen free
+    ctl = RecedingHorizonController(m, "adaptive")
+    fogged = {**window, (2, 4): "assist", (1, 4): "unknown", (3, 4): "unknown"}
+    fogged.update({(2, 3): "unknown", (2, 5): "unknown"})
+    d = ctl.decide((2, 2), fogged)
+    assert [x.cell for x in d.deferred] == [(2, 4)] and "unknown [1, 4]" in d.deferred[0].why
+    d = ctl.decide((2, 2), {**window, (2, 4): "assist"})
+    assert d.deferred == () and d.next_cell == (2, 3)
+    # the paper mode aborts on the first and says which request and why
+    d = RecedingHorizonController(m, "manhattan").decide((2, 2), walled)
+    assert d.status == "aborted" and "'assist' at [2, 4] is walled in" in d.reason
+
+
+def test_request_in_the_way_of_a_higher_one_is_deferred():
+    # a corridor: the survivor at the far end can only be reached through the fire
+    m = mission(w=9, h=9, static="a = [[0, 0]]\nb = [[8, 8]]", start="[0, 0]", sx=5, sy=3)
+    sensed = {(x, y): "unsafe" for x in range(0, 5) for y in (1, 3)}
+    sensed.update({(x, 2): "free" for x in range(0, 5)})
+    sensed[(3, 2)], sensed[(4, 2)] = "extinguish", "assist"
+    d = RecedingHorizonController(m, "adaptive").decide((2, 2), sensed)
+    assert d.status == "ok" and [(x.request, x.cell) for x in d.deferred] == [
+        ("extinguish", (3, 2))
+    ]
+    assert d.deferred[0].why.startswith("in the way: every path inside the sensing window to ")
+    assert d.next_cell == (3, 2)  # through the fire (served on the way) to the survivor
