@@ -150,6 +150,7 @@ class RecedingHorizonController:
         self.heuristic = heuristic
         self.stuck_repeats = stuck_repeats
         self._count_local_length = heuristic == "adaptive"
+        self._defers = heuristic == "adaptive"  # the paper aborts instead (line 22)
         self._static_label = mission.static_label
         self._static_names = frozenset(mission.static_requests)
         self._avoid = frozenset(mission.spec.avoid)
@@ -206,7 +207,7 @@ class RecedingHorizonController:
         if best is None:
             present = frozenset(labels.values())
             best = self._best_plan(window, present)
-            if best is None and self._count_local_length:
+            if best is None and self._defers:
                 best, deferred = self._defer(window, labels, unknown)
             self._commit = self._commitment_for(best, labels) if self._count_local_length else None
         if best is None:
