@@ -9,6 +9,7 @@ from __future__ import annotations
 import random
 
 import pytest
+from scenarios import wall_segments
 
 from ground_station.grid_world import GridWorld
 from ground_station.planner.controller import RecedingHorizonController, Unsatisfiable
@@ -36,14 +37,7 @@ def random_mission(rng: random.Random) -> str:
     static = {k: [free.pop() for _ in range(rng.randint(1, 2))] for k in kinds}
     start = free.pop()
     taken = {c for cs in static.values() for c in cs} | {start}
-    walls: set = set()
-    for _ in range(rng.randint(0, 4)):  # wall segments
-        x, y = rng.randrange(w), rng.randrange(h)
-        dx, dy = rng.choice([(1, 0), (0, 1)])
-        for i in range(rng.randint(2, 6)):
-            c = (x + i * dx, y + i * dy)
-            if 0 <= c[0] < w and 0 <= c[1] < h and c not in taken:
-                walls.add(c)
+    walls = wall_segments(rng, (w, h), taken, segments=4, length=6)
     rest = [c for c in free if c not in walls]
     shape = rng.choice(SHAPES)
     formula = shape.format(a=kinds[0], b=kinds[1], c=kinds[2])
@@ -106,6 +100,7 @@ def check_run(mission, heuristic, steps):
                 assert holds_on_lasso(mission.spec.global_formula, prefix, loop), (prefix, loop)
                 checked = True
         seen.setdefault(key, k)
+        world.visit(k, cell)
         sensed = world.sense(k, cell)
         d = ctl.decide(cell, sensed)
         # a lower-priority request is entered only if no higher one was in sight before
@@ -113,7 +108,6 @@ def check_run(mission, heuristic, steps):
         if here in PRIO and prev_sensed is not None:
             higher = [r for r in prev_sensed.values() if r in PRIO and PRIO[r] < PRIO[here]]
             assert not higher, f"step {k}: entered {here} with {higher} in sight"
-        world.visit(k, cell)
         if cell in qt:
             word.append(labels[cell])
             word_steps.add(k)
