@@ -8,61 +8,60 @@ on which dynamic requests appear on the floor.
 Every error is a :class:`MissionError` whose message names the file, the key and what
 was expected; the CLI prints it on one line and exits with status 2.
 
-This module is pure apart from :func:`load_mission`, which reads one file.
+The field readers are :mod:`rhtl.mission_fields`'s; ``[colors]`` is parsed by
+:mod:`rhtl.colors` and ``[camera]`` by :mod:`rhtl.camera_model`. Colours and the camera are
+demanded only where a camera is in the loop: :func:`require_camera` checks them for the
+commands that render or classify frames (``rhtl run``, ``rhtl sitl``, ``rhtl vision``), so
+``rhtl plan`` takes a mission with any number of requests.
+
+This module is pure apart from :func:`load_mission`, which reads the file (and the camera
+calibration file its ``[camera]`` names).
 """
 
 from __future__ import annotations
 
-import math
-import re
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rhtl.camera_model import CameraModel, CameraSpec, default_intrinsics, parse_camera
+from rhtl.colors import MissionColors, check_camera_colors, default_colors, parse_colors
 from rhtl.grid import Cell, Grid
+from rhtl.messages import CameraIntrinsics
+from rhtl.mission_fields import (
+    PROPOSITION_RE,
+    RESERVED_NAMES,
+    RGB,
+    FieldReader,
+    MissionError,
+    kind,
+    short,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # Python 3.10 (Ubuntu 22.04, ROS 2 Humble): the same parser from PyPI
     import tomli as tomllib
 
-RGB = tuple[int, int, int]
-
-PROPOSITION_RE = re.compile(r"^[a-z][a-z0-9_]*$")
-RESERVED_NAMES = frozenset(
-    {"end", "true", "false", "free", "unknown", "U", "V", "R", "X", "G", "F"}
-)
-
-# The paper's projector colours (Sec. V-A), as RGB 0..255.
-DEFAULT_COLORS_RGB: Mapping[str, RGB] = {
-    "photo": (0, 200, 0),
-    "upload": (0, 0, 230),
-    "unsafe": (240, 220, 0),
-    "extinguish": (220, 0, 0),
-    "assist": (0, 220, 220),
-}
-FREE_COLOR_RGB: RGB = (235, 235, 235)
-# Spare, well separated projector colours for requests the paper has no colour for.
-EXTRA_COLORS_RGB: tuple[RGB, ...] = (
-    (230, 0, 230),
-    (255, 128, 0),
-    (120, 0, 255),
-    (0, 140, 70),
-    (140, 70, 0),
-)
-
-
-class MissionError(ValueError):
-    """A mission file is not valid. ``str()`` is a one-line message for the user."""
-
-    def __init__(self, source: str, key: str, expected: str) -> None:
-        self.source = source
-        self.key = key
-        self.expected = expected
-        where = f"{source}: {key}: " if key else f"{source}: "
-        super().__init__(where + expected)
+__all__ = [
+    "PROPOSITION_RE",
+    "RESERVED_NAMES",
+    "RGB",
+    "AfterVisit",
+    "AtStep",
+    "AtTime",
+    "DynamicRequest",
+    "Mission",
+    "MissionError",
+    "Spec",
+    "Vehicle",
+    "load_mission",
+    "parse_mission",
+    "require_camera",
+    "require_flight_triggers",
+]
 
 
 @dataclass(frozen=True)
@@ -122,9 +121,8 @@ class Mission:
     vehicle: Vehicle
     spec: Spec
     dynamic: tuple[DynamicRequest, ...] = ()
-    colors_rgb: tuple[tuple[str, RGB], ...] = field(
-        default_factory=lambda: tuple(DEFAULT_COLORS_RGB.items())
-    )
+    colors: MissionColors = field(default_factory=lambda: default_colors(()))
+    camera: CameraSpec = field(default_factory=CameraSpec)
     source: str = "<string>"
 
     @property
@@ -141,8 +139,39 @@ class Mission:
         return tuple(dict.fromkeys((*self.spec.avoid, *(r for r, _ in self.spec.service))))
 
     @property
+    def requests(self) -> tuple[str, ...]:
+        """Every request name, static first, in file order."""
+        return tuple(dict.fromkeys((*self.static_requests, *self.dynamic_requests)))
+
+    @property
     def color_table(self) -> dict[str, RGB]:
-        return dict(self.colors_rgb)
+        """Nominal colour of every request and of ``free`` (what the projectors show)."""
+        return dict(self.colors.nominal)
+
+    def camera_model(self, width: int, height: int) -> CameraModel:
+        """The camera for images of ``width`` x ``height``: the calibrated one resized, or
+        the default (:func:`rhtl.camera_model.default_intrinsics`)."""
+        if self.camera.model is not None:
+            return self.camera.model.resized(width, height)
+        v = self.vehicle
+        return CameraModel(
+            default_intrinsics(width, height, v.altitude_m, v.sensing, self.grid.cell_m),
+            source="default camera",
+        )
+
+    def camera_model_for(self, k: CameraIntrinsics) -> CameraModel:
+        """The model for a frame that carries intrinsics ``k``: the calibrated one resized to
+        the frame, or ``k`` itself as a pinhole."""
+        if self.camera.model is not None:
+            return self.camera.model.resized(k.width, k.height)
+        return CameraModel(k, source="the frame's intrinsics")
+
+
+def require_camera(mission: Mission) -> None:
+    """Refuse colours a camera cannot tell apart (:func:`rhtl.colors.check_camera_colors`);
+    for every command with a camera in the loop, before anything starts. Raises
+    :class:`MissionError`."""
+    check_camera_colors(mission.colors, mission.source)
 
 
 def require_flight_triggers(mission: Mission) -> None:
@@ -170,103 +199,37 @@ def load_mission(path: str | Path) -> Mission:
         raise MissionError(str(p), "", "no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise MissionError(str(p), "", f"cannot read the file ({exc})") from None
-    return parse_mission(text, source=str(p), default_name=p.stem)
+    return parse_mission(text, source=str(p), default_name=p.stem, base_dir=p.parent)
 
 
-def parse_mission(text: str, source: str = "<string>", default_name: str = "mission") -> Mission:
-    """Validate mission TOML text. Raises :class:`MissionError`."""
+def parse_mission(
+    text: str,
+    source: str = "<string>",
+    default_name: str = "mission",
+    base_dir: Path | None = None,
+) -> Mission:
+    """Validate mission TOML text; files it names (``[camera].calibration``) are relative to
+    ``base_dir`` (default: the working directory). Raises :class:`MissionError`."""
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(source, "", f"not valid TOML ({exc})") from None
-    return _Parser(source).mission(doc, default_name)
+    return _Parser(source, base_dir).mission(doc, default_name)
 
 
-class _Parser:
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, key: str, expected: str) -> MissionError:
-        return MissionError(self.source, key, expected)
-
-    # -- generic field readers
-    def table(self, doc: Mapping[str, Any], key: str, path: str, required: bool = True) -> dict:
-        if key not in doc:
-            if required:
-                raise self.fail(path, "missing section")
-            return {}
-        value = doc[key]
-        if not isinstance(value, dict):
-            raise self.fail(path, f"expected a table, got {_kind(value)}")
-        return value
-
-    def unknown_keys(self, doc: Mapping[str, Any], allowed: set[str], path: str) -> None:
-        for key in doc:
-            if key not in allowed:
-                where = f"{path}.{key}" if path else key
-                raise self.fail(
-                    where, f"unknown key (expected one of: {', '.join(sorted(allowed))})"
-                )
-
-    def integer(self, value: Any, path: str, minimum: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(path, f"expected an integer, got {_kind(value)}")
-        if minimum is not None and value < minimum:
-            raise self.fail(path, f"expected an integer >= {minimum}, got {value}")
-        return value
-
-    def number(self, value: Any, path: str, positive: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(path, f"expected a number, got {_kind(value)}")
-        x = float(value)
-        if not math.isfinite(x):
-            raise self.fail(path, f"expected a finite number, got {value}")
-        if positive and x <= 0:
-            raise self.fail(path, f"expected a positive number, got {value}")
-        return x
-
-    def pair(self, value: Any, path: str, of: str = "integer") -> tuple[Any, Any]:
-        if not isinstance(value, list) or len(value) != 2:
-            raise self.fail(path, f"expected a pair [a, b] of {of}s, got {_short(value)}")
-        if of == "integer":
-            return (self.integer(value[0], f"{path}[0]"), self.integer(value[1], f"{path}[1]"))
-        return (self.number(value[0], f"{path}[0]"), self.number(value[1], f"{path}[1]"))
-
-    def cell(self, value: Any, path: str, grid: Grid) -> Cell:
-        c = self.pair(value, path)
-        if not grid.contains(c):
-            raise self.fail(
-                path,
-                f"cell {list(c)} is outside the grid (x in 0..{grid.size[0] - 1}, y in 0..{grid.size[1] - 1})",
-            )
-        return c
-
-    def cells(self, value: Any, path: str, grid: Grid) -> tuple[Cell, ...]:
-        if not isinstance(value, list) or not value:
-            raise self.fail(
-                path, f"expected a non-empty list of cells [[x, y], ...], got {_short(value)}"
-            )
-        out = tuple(self.cell(v, f"{path}[{i}]", grid) for i, v in enumerate(value))
-        if len(set(out)) != len(out):
-            raise self.fail(path, "a cell is listed twice")
-        return out
-
-    def name(self, value: Any, path: str) -> str:
-        if not isinstance(value, str) or not PROPOSITION_RE.match(value) or value in RESERVED_NAMES:
-            raise self.fail(
-                path,
-                f"expected a request name in lower case ([a-z][a-z0-9_]*, not a reserved word), got {_short(value)}",
-            )
-        return value
+class _Parser(FieldReader):
+    def __init__(self, source: str, base_dir: Path | None) -> None:
+        super().__init__(source)
+        self.base_dir = base_dir
 
     # -- sections
     def mission(self, doc: Mapping[str, Any], default_name: str) -> Mission:
         self.unknown_keys(
-            doc, {"name", "grid", "static", "vehicle", "spec", "dynamic", "colors"}, ""
+            doc, {"name", "grid", "static", "vehicle", "spec", "dynamic", "colors", "camera"}, ""
         )
         name = doc.get("name", default_name)
         if not isinstance(name, str) or not name.strip():
-            raise self.fail("name", f"expected a non-empty string, got {_short(name)}")
+            raise self.fail("name", f"expected a non-empty string, got {short(name)}")
         grid = self.grid(self.table(doc, "grid", "[grid]"))
         static = self.static(self.table(doc, "static", "[static]"), grid)
         vehicle = self.vehicle(self.table(doc, "vehicle", "[vehicle]"), grid)
@@ -278,7 +241,13 @@ class _Parser:
                     f"[[dynamic]] #{i + 1}.cells",
                     f"the start cell {list(vehicle.start)} holds avoidance request '{d.request}' from the start",
                 )
-        colors = self.colors(self.table(doc, "colors", "[colors]", required=False), spec, static)
+        requests = [n for n, _ in static] + list(spec.avoid) + [n for n, _ in spec.service]
+        colors = parse_colors(
+            self, self.table(doc, "colors", "[colors]", required=False), requests, grid
+        )
+        camera = parse_camera(
+            self, self.table(doc, "camera", "[camera]", required=False), self.base_dir
+        )
         return Mission(
             name=name,
             grid=grid,
@@ -286,7 +255,8 @@ class _Parser:
             vehicle=vehicle,
             spec=spec,
             dynamic=dynamic,
-            colors_rgb=colors,
+            colors=colors,
+            camera=camera,
             source=self.source,
         )
 
@@ -342,12 +312,12 @@ class _Parser:
         formula = t["global"]
         if not isinstance(formula, str) or not formula.strip():
             raise self.fail(
-                "[spec].global", f"expected an LTL formula as a string, got {_short(formula)}"
+                "[spec].global", f"expected an LTL formula as a string, got {short(formula)}"
             )
         avoid_raw = t.get("avoid", [])
         if not isinstance(avoid_raw, list):
             raise self.fail(
-                "[spec].avoid", f"expected a list of request names, got {_kind(avoid_raw)}"
+                "[spec].avoid", f"expected a list of request names, got {kind(avoid_raw)}"
             )
         avoid = tuple(self.name(v, f"[spec].avoid[{i}]") for i, v in enumerate(avoid_raw))
         if len(set(avoid)) != len(avoid):
@@ -355,7 +325,7 @@ class _Parser:
         service_raw = t.get("service", {})
         if not isinstance(service_raw, dict):
             raise self.fail(
-                "[spec].service", f"expected a table request = priority, got {_kind(service_raw)}"
+                "[spec].service", f"expected a table request = priority, got {kind(service_raw)}"
             )
         service: list[tuple[str, int]] = []
         for key, value in service_raw.items():
@@ -364,7 +334,7 @@ class _Parser:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise self.fail(
                     path,
-                    f"expected an integer priority (lower is served first), got {_short(value)}",
+                    f"expected an integer priority (lower is served first), got {short(value)}",
                 )
             if value < 0:
                 raise self.fail(path, f"expected a non-negative priority, got {value}")
@@ -384,7 +354,7 @@ class _Parser:
     ) -> tuple[DynamicRequest, ...]:
         if not isinstance(value, list):
             raise self.fail(
-                "[[dynamic]]", f"expected an array of tables [[dynamic]], got {_kind(value)}"
+                "[[dynamic]]", f"expected an array of tables [[dynamic]], got {kind(value)}"
             )
         known = set(spec.avoid) | {n for n, _ in spec.service}
         static_cells = {c: n for n, cells in static for c in cells}
@@ -392,7 +362,7 @@ class _Parser:
         for i, entry in enumerate(value):
             path = f"[[dynamic]] #{i + 1}"
             if not isinstance(entry, dict):
-                raise self.fail(path, f"expected a table, got {_kind(entry)}")
+                raise self.fail(path, f"expected a table, got {kind(entry)}")
             self.unknown_keys(entry, {"request", "cells", "appear"}, path)
             if "request" not in entry:
                 raise self.fail(f"{path}.request", "missing key")
@@ -420,7 +390,7 @@ class _Parser:
             return None
         triggers = "{ at_step = k }, { after_visit = [x, y] } or { at_s = t }"
         if not isinstance(value, dict) or len(value) != 1:
-            raise self.fail(path, f"expected exactly one trigger: {triggers}, got {_short(value)}")
+            raise self.fail(path, f"expected exactly one trigger: {triggers}, got {short(value)}")
         ((key, v),) = value.items()
         if key == "at_step":
             return AtStep(self.integer(v, f"{path}.at_step", minimum=0))
@@ -432,66 +402,3 @@ class _Parser:
                 raise self.fail(f"{path}.at_s", f"expected a time >= 0, got {v}")
             return AtTime(t)
         raise self.fail(path, f"unknown trigger '{key}' (expected {triggers})")
-
-    def colors(
-        self, t: dict, spec: Spec, static: tuple[tuple[str, tuple[Cell, ...]], ...]
-    ) -> tuple[tuple[str, RGB], ...]:
-        requests = [n for n, _ in static] + list(spec.avoid) + [n for n, _ in spec.service]
-        table: dict[str, RGB] = {}
-        for key, value in t.items():
-            path = f"[colors].{key}"
-            name = key if key == "free" else self.name(key, path)
-            if name != "free" and name not in requests:
-                raise self.fail(
-                    path,
-                    f"'{name}' is not a request of this mission (expected one of: {', '.join(requests)}, free)",
-                )
-            table[name] = self.rgb(value, path)
-        # requests without a colour take the paper's, then spare projector colours in order
-        spare = [c for c in EXTRA_COLORS_RGB if c not in table.values()]
-        for name in requests:
-            if name not in table:
-                default = DEFAULT_COLORS_RGB.get(name)
-                if default is None or default in table.values():
-                    if not spare:
-                        raise self.fail(
-                            "[colors]",
-                            f"request '{name}' has no colour (add {name} = \"#rrggbb\" to [colors])",
-                        )
-                    default = spare.pop(0)
-                table[name] = default
-        free = table.pop("free", FREE_COLOR_RGB)
-        used = {n: table[n] for n in dict.fromkeys(requests)}
-        seen: dict[RGB, str] = {free: "free"}
-        for name, rgb in used.items():
-            if rgb in seen:
-                raise self.fail(f"[colors].{name}", f"same colour as '{seen[rgb]}'")
-            seen[rgb] = name
-        return (*used.items(), ("free", free))
-
-    def rgb(self, value: Any, path: str) -> RGB:
-        if isinstance(value, str) and re.fullmatch(r"#[0-9a-fA-F]{6}", value):
-            return (int(value[1:3], 16), int(value[3:5], 16), int(value[5:7], 16))
-        if (
-            isinstance(value, list)
-            and len(value) == 3
-            and all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 255 for v in value)
-        ):
-            return (value[0], value[1], value[2])
-        raise self.fail(path, f'expected "#rrggbb" or [r, g, b] with 0..255, got {_short(value)}')
-
-
-def _kind(value: Any) -> str:
-    return {
-        bool: "a boolean",
-        int: "an integer",
-        float: "a number",
-        str: "a string",
-        list: "a list",
-        dict: "a table",
-    }.get(type(value), type(value).__name__)
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."

@@ -1,12 +1,22 @@
 """The SITL's downward camera: renders the projected floor from the vehicle's true pose.
 
-Geometry is real: an ideal pinhole camera (no lens distortion) at the body origin, mounted
-as :data:`rhtl.frames.R_FLU_FROM_CAM` says (looking down, top of the image to the body's
-front), over the floor plane z = 0 of the ENU frame. The floor is a texture image (cells
-in the mission's colours, dark grid lines between them, a dark lab floor around the grid)
-and a frame is ``cv2.warpPerspective`` of that texture with the floor→image homography
-``K [r1 r2 t]`` of the true pose, tilt included. Pixel centres are at integer coordinates
-and the principal point defaults to the image centre ``((w-1)/2, (h-1)/2)``.
+Geometry is real, and it is the mission's camera (:mod:`rhtl.camera_model`), so the
+simulated loop sees what the vision process expects: the calibrated intrinsics resized to
+the rendered size (or the default camera), OpenCV's lens distortion and the mount
+(``offset_flu_m``, ``rotation_flu_rpy_deg``; nominally looking down, top of the image to
+the body's front) over the floor plane z = 0 of the ENU frame. The floor is a texture image
+(cells in the mission's colours, dark grid lines between them, a dark lab floor around the
+grid). For a pinhole a frame is ``cv2.warpPerspective`` of that texture with the
+floor→image homography ``K [r1 r2 t]`` of the true pose, tilt included; with distortion
+every pixel's ray is undistorted once with OpenCV's own ``cv2.undistortPointsIter`` (not
+vision's code, so the loop checks one implementation against another) and a frame is
+``cv2.remap`` of the texture through the floor homography of those rays. Pixel centres are
+at integer coordinates.
+
+Projectors: every cell is lit by a projector whose white point is ``white_point_rgb``
+(per-channel gains, the largest 1) or, inside a ``projector_regions`` rectangle, that
+region's; a projected colour is the nominal colour times those gains. A "colour cast of
+c" is a white point whose HSV saturation is c, e.g. ``(1.0, 1 - c / 2, 1 - c)`` (warm).
 
 Where the camera sees above the horizon (strong tilt with a wide lens) the pixels are
 masked to a dark "wall" colour, since the homography would otherwise fold the floor
@@ -38,10 +48,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rhtl.frames import R_FLU_FROM_CAM, quat_to_matrix
+from rhtl.camera_model import CameraModel
+from rhtl.frames import quat_to_matrix
 from rhtl.grid import Cell
 from rhtl.messages import CameraIntrinsics
 from rhtl.mission import Mission
+
+WhitePoint = tuple[float, float, float]
+# (south-west cell, north-east cell, white point): a rectangle lit by one projector
+ProjectorRegion = tuple[Cell, Cell, WhitePoint]
 
 BACKGROUND_BGR = (45, 50, 55)  # the lab floor around the projected grid
 GRID_LINE_BGR = (25, 25, 25)
@@ -68,6 +83,8 @@ class CameraConfig:
     illumination_gradient: float = 0.15
     ambient: float = 0.0
     grid_line_m: float = 0.02
+    white_point_rgb: WhitePoint = (1.0, 1.0, 1.0)
+    projector_regions: tuple[ProjectorRegion, ...] = ()
 
     def __post_init__(self) -> None:
         if self.width < 16 or self.height < 16:
@@ -83,27 +100,33 @@ class CameraConfig:
                 raise ValueError(f"camera {name} {getattr(self, name)}: expected >= 0")
         if not self.gain > 0:
             raise ValueError(f"camera gain {self.gain}: expected > 0")
+        for wp in (self.white_point_rgb, *(r[2] for r in self.projector_regions)):
+            if len(wp) != 3 or not all(0.0 < g <= 1.0 for g in wp):
+                raise ValueError(f"camera white point {wp}: expected three gains in (0, 1]")
 
-    def fov_y_rad_for(self, mission: Mission) -> float:
-        """The field of view across the shorter image side (vertical for landscape
-        images), from the mission when not configured."""
-        if self.fov_y_deg is not None:
-            return math.radians(self.fov_y_deg)
-        s = max(mission.vehicle.sensing)
-        half_m = (s + 1) * mission.grid.cell_m / 2.0
-        return 2.0 * math.atan(half_m / mission.vehicle.altitude_m)
+    def model_for(self, mission: Mission) -> CameraModel:
+        """The mission's camera at this size; with ``fov_y_deg`` a square-pixel pinhole
+        with that field of view across the shorter side (a mission without intrinsics)."""
+        if self.fov_y_deg is None:
+            return mission.camera_model(self.width, self.height)
+        if mission.camera.model is not None:
+            raise ValueError(
+                f"camera fov_y_deg {self.fov_y_deg}: the mission's [camera] gives the intrinsics"
+            )
+        f = (min(self.width, self.height) / 2.0) / math.tan(math.radians(self.fov_y_deg) / 2.0)
+        k = CameraIntrinsics(
+            self.width, self.height, f, f, (self.width - 1) / 2.0, (self.height - 1) / 2.0
+        )
+        return CameraModel(k, source=f"fov_y_deg {self.fov_y_deg}")
 
     def intrinsics_for(self, mission: Mission) -> CameraIntrinsics:
-        """Square-pixel pinhole intrinsics with the principal point at the image centre."""
-        f = (min(self.width, self.height) / 2.0) / math.tan(self.fov_y_rad_for(mission) / 2.0)
-        return CameraIntrinsics(
-            width=self.width,
-            height=self.height,
-            fx=f,
-            fy=f,
-            cx=(self.width - 1) / 2.0,
-            cy=(self.height - 1) / 2.0,
-        )
+        return self.model_for(mission).intrinsics
+
+    def white_point_at(self, cell: Cell) -> WhitePoint:
+        for lo, hi, wp in self.projector_regions:
+            if lo[0] <= cell[0] <= hi[0] and lo[1] <= cell[1] <= hi[1]:
+                return wp
+        return self.white_point_rgb
 
 
 def rgb_to_bgr(rgb: Sequence[int]) -> tuple[int, int, int]:
@@ -117,14 +140,16 @@ class FloorRenderer:
         self.mission = mission
         self.config = config or CameraConfig()
         self.seed = seed
-        self.intrinsics = self.config.intrinsics_for(mission)
-        k = self.intrinsics
-        self._k = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+        self.model = self.config.model_for(mission)
+        self.intrinsics = self.model.intrinsics
+        self.mount = mission.camera.mount
+        self._k = self.model.camera_matrix
         self._k_inv = np.linalg.inv(self._k)
-        table = mission.color_table
-        self._free_bgr = rgb_to_bgr(table["free"])
-        self._bgr = {name: rgb_to_bgr(rgb) for name, rgb in table.items()}
+        self._rgb = mission.color_table
         self._build_texture()
+        self._rays: np.ndarray | None = None
+        if not self.model.is_pinhole:
+            self._rays = self._undistorted_rays()
         w, h = self.config.width, self.config.height
         self._xn = np.linspace(-1.0, 1.0, w, dtype=np.float32)[None, :]
         self._yn = np.linspace(-1.0, 1.0, h, dtype=np.float32)[:, None]
@@ -155,7 +180,7 @@ class FloorRenderer:
         self._half_line_px = half_line
         self._shown: dict[Cell, tuple[int, int, int]] = {}
         for cell in g.cells():
-            self._paint(cell, self._free_bgr)
+            self._paint(cell, self._projected_bgr(cell, "free"))
         # floor (x, y, 1) of a texel centre (col, row, 1)
         self._floor_from_tex = np.array(
             [[1.0 / ppm, 0.0, x0 + 0.5 / ppm], [0.0, -1.0 / ppm, y1 - 0.5 / ppm], [0.0, 0.0, 1.0]]
@@ -175,19 +200,20 @@ class FloorRenderer:
         self._texture[r0 + hl : r1 - hl, c0 + hl : c1 - hl] = bgr
         self._shown[cell] = bgr
 
+    def _projected_bgr(self, cell: Cell, name: str) -> tuple[int, int, int]:
+        """The colour a projector puts on ``cell`` for label ``name`` (its white point)."""
+        rgb = self._rgb.get(name)
+        if rgb is None:
+            raise ValueError(
+                f"cell {list(cell)} shows '{name}', which has no colour in the mission"
+            )
+        gains = self.config.white_point_at(cell)
+        return rgb_to_bgr(tuple(round(c * g) for c, g in zip(rgb, gains, strict=True)))
+
     def set_labels(self, labels: Mapping[Cell, str]) -> None:
         """Repaint the cells whose label changed (unlabelled cells are free)."""
         for cell in self.mission.grid.cells():
-            name = labels.get(cell)
-            if name is None:
-                self._paint(cell, self._free_bgr)
-                continue
-            bgr = self._bgr.get(name)
-            if bgr is None:
-                raise ValueError(
-                    f"cell {list(cell)} shows '{name}', which has no colour in the mission"
-                )
-            self._paint(cell, bgr)
+            self._paint(cell, self._projected_bgr(cell, labels.get(cell, "free")))
 
     def texture_bgr(self) -> np.ndarray:
         """The floor texture (read-only view), north up."""
@@ -196,16 +222,72 @@ class FloorRenderer:
         return view
 
     # ------------------------------------------------------------------ geometry
+    def camera_pose(
+        self, pos_enu_m: Sequence[float] | np.ndarray, quat_enu_flu_wxyz: Sequence[float]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(R_enu_cam, camera centre in ENU) of the body pose, through the mount."""
+        r_enu_flu = quat_to_matrix(quat_enu_flu_wxyz)
+        centre = np.asarray(pos_enu_m, dtype=float) + r_enu_flu @ np.asarray(
+            self.mount.offset_flu_m, dtype=float
+        )
+        return r_enu_flu @ self.mount.r_flu_cam, centre
+
+    def normalized_from_floor(
+        self, pos_enu_m: Sequence[float] | np.ndarray, quat_enu_flu_wxyz: Sequence[float]
+    ) -> np.ndarray:
+        """Homography taking floor points (x_enu, y_enu, 1) to normalised (undistorted)
+        image coordinates (x, y, 1), up to scale."""
+        r_enu_cam, centre = self.camera_pose(pos_enu_m, quat_enu_flu_wxyz)
+        r_cam_enu = r_enu_cam.T
+        t = -r_cam_enu @ centre
+        return np.column_stack((r_cam_enu[:, 0], r_cam_enu[:, 1], t))
+
     def image_from_floor(
         self, pos_enu_m: Sequence[float] | np.ndarray, quat_enu_flu_wxyz: Sequence[float]
     ) -> np.ndarray:
-        """Homography taking floor points (x_enu, y_enu, 1) to image pixels (u, v, 1)."""
-        r_enu_cam = quat_to_matrix(quat_enu_flu_wxyz) @ R_FLU_FROM_CAM
-        r_cam_enu = r_enu_cam.T
-        t = -r_cam_enu @ np.asarray(pos_enu_m, dtype=float)
-        return self._k @ np.column_stack((r_cam_enu[:, 0], r_cam_enu[:, 1], t))
+        """Homography taking floor points (x_enu, y_enu, 1) to pinhole pixels (u, v, 1)
+        (the image itself for an undistorted camera)."""
+        return self._k @ self.normalized_from_floor(pos_enu_m, quat_enu_flu_wxyz)
+
+    def _undistorted_rays(self) -> np.ndarray:
+        """Normalised undistorted coordinates (x, y, 1) of every pixel, (3, h w) float64, by
+        OpenCV's iterative undistortion."""
+        import cv2 as _cv2
+
+        w, h = self.model.width, self.model.height
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        pix = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+        criteria = (_cv2.TERM_CRITERIA_COUNT | _cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+        xy = _cv2.undistortPointsIter(
+            pix, self._k, self.model.dist_coeffs, None, None, criteria
+        ).reshape(-1, 2)
+        return np.vstack([xy.T, np.ones(len(xy))])
 
     # ------------------------------------------------------------------ render
+    def _render_distorted(
+        self, pos: np.ndarray, quat_enu_flu_wxyz: Sequence[float], r_enu_cam: np.ndarray
+    ) -> np.ndarray:
+        assert self._rays is not None
+        w, h = self.config.width, self.config.height
+        tex_from_ray = np.linalg.inv(self._floor_from_tex) @ np.linalg.inv(
+            self.normalized_from_floor(pos, quat_enu_flu_wxyz)
+        )
+        t = tex_from_ray @ self._rays
+        hits = (r_enu_cam[2] @ self._rays) < -1e-9  # rays that reach the floor
+        z = np.where(hits, t[2], 1.0)
+        map_x = np.where(hits, t[0] / z, -1.0).astype(np.float32).reshape(h, w)
+        map_y = np.where(hits, t[1] / z, -1.0).astype(np.float32).reshape(h, w)
+        img: np.ndarray = cv2.remap(
+            self._texture,
+            map_x,
+            map_y,
+            interpolation=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=BACKGROUND_BGR,
+        )
+        img[~hits.reshape(h, w)] = SKY_BGR
+        return img
+
     def render(
         self,
         labels: Mapping[Cell, str],
@@ -224,22 +306,25 @@ class FloorRenderer:
             dark = np.empty((h, w, 3), np.uint8)
             dark[:] = SKY_BGR
             return dark
-        r_enu_cam = quat_to_matrix(quat_enu_flu_wxyz) @ R_FLU_FROM_CAM
-        m = self.image_from_floor(pos, quat_enu_flu_wxyz) @ self._floor_from_tex
-        img: np.ndarray = cv2.warpPerspective(
-            self._texture,
-            m,
-            (w, h),
-            flags=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=BACKGROUND_BGR,
-        )
-        # rays with d_z >= 0 never hit the floor: d_z is affine in (u, v)
-        a, b, c = r_enu_cam[2] @ self._k_inv
-        corners_dz = [a * u + b * v + c for u in (0, w - 1) for v in (0, h - 1)]
-        if max(corners_dz) >= 0.0:
-            sky = (a * self._u + b * self._v + c) >= -1e-6
-            img[sky] = SKY_BGR
+        r_enu_cam, _ = self.camera_pose(pos, quat_enu_flu_wxyz)
+        if self._rays is None:
+            m = self.image_from_floor(pos, quat_enu_flu_wxyz) @ self._floor_from_tex
+            img: np.ndarray = cv2.warpPerspective(
+                self._texture,
+                m,
+                (w, h),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=BACKGROUND_BGR,
+            )
+            # rays with d_z >= 0 never hit the floor: d_z is affine in (u, v)
+            a, b, c = r_enu_cam[2] @ self._k_inv
+            corners_dz = [a * u + b * v + c for u in (0, w - 1) for v in (0, h - 1)]
+            if max(corners_dz) >= 0.0:
+                sky = (a * self._u + b * self._v + c) >= -1e-6
+                img[sky] = SKY_BGR
+        else:
+            img = self._render_distorted(pos, quat_enu_flu_wxyz, r_enu_cam)
         if cfg.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), cfg.blur_sigma_px)
         gain = cfg.gain * (1.0 + rng.uniform(-cfg.brightness_var, cfg.brightness_var))

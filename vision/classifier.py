@@ -3,10 +3,13 @@ of every grid cell fully in view.
 
 Per frame, for the cells that may be in view (:func:`floor_footprint_cells`), the inner
 region of each fully-visible cell is sampled on a fixed lattice projected with the frame's
-pose (:class:`CellSampler`); nothing is warped. Each sample pixel is converted to a chroma
-vector (:mod:`vision.color_table`) and votes for the nearest colour of the table, unless
-it is dark (HSV value below ``dark_value``: a shadow, a grid line) or far from every
-colour (more than ``max_distance_frac`` of the table's smallest colour separation).
+pose through the camera model, lens distortion included (:class:`CellSampler`); nothing is
+warped. Each sample pixel is converted to a chroma vector (:mod:`vision.color_table`) and
+votes for the colour of its cell's table (the cell's projector region) it is nearest to in
+units of that colour's tolerance, unless it is dark (HSV value below ``dark_value``: a
+shadow, a grid line) or outside that tolerance. A calibrated table brings measured
+tolerances; a nominal one accepts up to ``max_distance_frac`` of the table's smallest
+colour separation around every colour.
 
 A cell's label is the colour with most votes if it holds at least ``min_fraction`` of the
 samples, else ``unknown``. **Safety rule**: ``free`` is never reported when at least
@@ -38,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rhtl.camera_model import CameraModel, CameraModelError, CameraMount
 from rhtl.grid import Grid
 from rhtl.messages import CameraIntrinsics, CellObservation
 from vision.color_table import UNKNOWN, ColorTable, chroma_from_bgr, washout_labels
@@ -74,54 +78,73 @@ def check_frame(image_bgr: object, k: CameraIntrinsics) -> np.ndarray:
     return image_bgr
 
 
-def check_intrinsics(k: CameraIntrinsics) -> None:
-    vals = (k.fx, k.fy, k.cx, k.cy)
-    if k.width < 1 or k.height < 1 or not all(np.isfinite(vals)) or k.fx <= 0 or k.fy <= 0:
+def camera_model(camera: CameraIntrinsics | CameraModel) -> CameraModel:
+    """A camera model (a bare set of intrinsics is an ideal pinhole), or
+    :class:`VisionError` saying what is wrong with it."""
+    if isinstance(camera, CameraModel):
+        return camera
+    try:
+        return CameraModel(camera, source="intrinsics")
+    except CameraModelError as exc:
         raise VisionError(
-            f"intrinsics {k}: expected positive width, height, fx, fy and finite cx, cy"
-        )
+            f"intrinsics {camera}: expected positive width, height, fx, fy and finite cx, cy ({exc})"
+        ) from None
 
 
 class CellClassifier:
     """Classifies the cells of one grid against one colour table (stateless per frame)."""
 
     def __init__(
-        self, grid: Grid, table: ColorTable, params: ClassifierParams | None = None
+        self,
+        grid: Grid,
+        table: ColorTable,
+        params: ClassifierParams | None = None,
+        mount: CameraMount | None = None,
     ) -> None:
         self.grid = grid
         self.table = table
         self.params = params or ClassifierParams()
+        self.mount = mount or CameraMount()
         p = self.params
         self.sampler = CellSampler(grid, p.samples_per_side, p.margin_frac)
         self._avoid_idx = np.array(
             [i for i, n in enumerate(table.names) if n in table.avoid], dtype=np.intp
         )
-        self._reject_dist = p.max_distance_frac * table.min_separation
+        if table.tolerance_by_region is not None:
+            self._tolerance = table.tolerance_by_region.astype(np.float32)
+        else:
+            reject = p.max_distance_frac * table.min_separation
+            self._tolerance = np.full(table.chroma_by_region.shape[:2], reject, np.float32)
 
     def classify(
         self,
         image_bgr: np.ndarray,
-        intrinsics: CameraIntrinsics,
+        camera: CameraIntrinsics | CameraModel,
         pos_enu_m: Sequence[float],
         quat_enu_flu_wxyz: Sequence[float],
     ) -> tuple[CellObservation, ...]:
-        """Labels of the cells fully in view, in (x, y) order."""
-        check_intrinsics(intrinsics)
-        img = check_frame(image_bgr, intrinsics)
-        pose = CameraPose.from_body(pos_enu_m, quat_enu_flu_wxyz)
-        candidates = floor_footprint_cells(self.grid, pose, intrinsics)
+        """Labels of the cells fully in view, in (x, y) order. ``camera`` is the frame's
+        camera model (bare intrinsics: an ideal pinhole); the pose is the body's."""
+        model = camera_model(camera)
+        img = check_frame(image_bgr, model.intrinsics)
+        pose = CameraPose.from_body(pos_enu_m, quat_enu_flu_wxyz, self.mount)
+        candidates = floor_footprint_cells(self.grid, pose, model)
         p = self.params
         cells, pix = self.sampler.sample(
-            candidates, pose, intrinsics, p.border_px, p.min_size_px, p.max_view_angle_deg
+            candidates, pose, model, p.border_px, p.min_size_px, p.max_view_angle_deg
         )
         if not cells:
             return ()
         samples = img[pix[..., 1], pix[..., 0]]  # (N, S, 3)
         chroma, value = chroma_from_bgr(samples)
-        d2 = ((chroma[:, :, None, :] - self.table.chroma[None, None]) ** 2).sum(axis=3)  # (N,S,K)
-        nearest = d2.argmin(axis=2)
+        region = self.table.regions_of(cells)
+        tab = self.table.chroma_by_region[region]  # (N, K, 2): each cell's table
+        tol = self._tolerance[region]  # (N, K)
+        d2 = ((chroma[:, :, None, :] - tab[:, None]) ** 2).sum(axis=3)  # (N, S, K)
+        score = d2 / (tol * tol)[:, None, :]  # squared distance in tolerances
+        nearest = score.argmin(axis=2)
         ok = (value >= p.dark_value) & (
-            np.take_along_axis(d2, nearest[..., None], 2)[..., 0] <= self._reject_dist**2
+            np.take_along_axis(score, nearest[..., None], 2)[..., 0] <= 1.0
         )
         k = len(self.table.names)
         votes = np.zeros((len(cells), k), dtype=np.int32)
@@ -144,7 +167,7 @@ class CellClassifier:
         std_err = np.sqrt(spread2 / np.maximum(count - 1, 1) / count)
         radius = np.maximum(p.free_radius, 4.0 * std_err)
         uniform = std_err * np.sqrt(count) < p.uniform_std
-        seg = washout_labels(mean, self.table, radius, p.washout_tolerance)
+        seg = washout_labels(mean, tab, self.table.free_index, radius, p.washout_tolerance)
         free = self.table.free_index
         out = []
         for i, cell in enumerate(cells):
@@ -167,7 +190,7 @@ class CellClassifier:
 
 def classify_frame(
     image_bgr: np.ndarray,
-    intrinsics: CameraIntrinsics,
+    intrinsics: CameraIntrinsics | CameraModel,
     pos_enu_m: Sequence[float],
     quat_enu_flu_wxyz: Sequence[float],
     grid: Grid,

@@ -4,8 +4,9 @@
   :class:`vision.process.VisionProcess` until SIGINT/SIGTERM, printing one ``ready`` line.
 * ``rhtl vision classify IMAGE.png --mission M.toml --pose "x,y,z,qw,qx,qy,qz"
   [--intrinsics fx,fy,cx,cy]`` prints ``{"cells": [{"cell": [x, y], "label": ...,
-  "confidence": ...}], "vehicle_cell": [x, y] | null}``. Without ``--intrinsics`` the SITL
-  camera's default for the image size is used.
+  "confidence": ...}], "vehicle_cell": [x, y] | null}``. The camera is the mission's
+  ``[camera]`` (resized to the image); without one, ``--intrinsics`` or else the default
+  camera for the image size (:func:`rhtl.camera_model.default_intrinsics`).
 
 Bad input (mission, image, pose, intrinsics, colour table) is one line on stderr and exit
 status 2.
@@ -24,7 +25,7 @@ from pathlib import Path
 
 from rhtl import keys
 from rhtl.messages import CameraIntrinsics
-from rhtl.mission import Mission, MissionError, load_mission
+from rhtl.mission import Mission, MissionError, load_mission, require_camera
 
 log = logging.getLogger(__name__)
 
@@ -50,10 +51,8 @@ def _floats(text: str, n: int, option: str, what: str) -> tuple[float, ...]:
 
 
 def _load(path: str) -> Mission:
-    from vision.color_table import ColorTable
-
     mission = load_mission(path)
-    ColorTable.from_mission(mission)  # clashing colours: refuse up front
+    require_camera(mission)  # clashing colours: refuse up front
     return mission
 
 
@@ -62,7 +61,6 @@ def classify_main(argv: list[str]) -> int:
 
     from vision.classifier import CellClassifier
     from vision.color_table import ColorTable
-    from vision.projection import default_intrinsics
 
     p = _Parser(prog="rhtl vision classify", description="classify the grid cells in one image")
     p.add_argument("image", help="BGR/RGB image file (PNG, JPEG)")
@@ -72,7 +70,11 @@ def classify_main(argv: list[str]) -> int:
         required=True,
         help="camera-carrying body pose: x,y,z,qw,qx,qy,qz (ENU m, FLU->ENU)",
     )
-    p.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels (default: the SITL camera's)")
+    p.add_argument(
+        "--intrinsics",
+        help="fx,fy,cx,cy in pixels, for a mission without [camera] intrinsics "
+        "(default: the default camera's for the image size)",
+    )
     a = p.parse_args(argv)
     pose = _floats(a.pose, 7, "--pose", "x,y,z,qw,qx,qy,qz")
     if pose[2] <= 0:
@@ -87,14 +89,19 @@ def classify_main(argv: list[str]) -> int:
         raise UsageError(f"{a.image}: not a readable image file")
     h, w = image.shape[:2]
     if a.intrinsics:
+        if mission.camera.model is not None:
+            raise UsageError(
+                f"--intrinsics: the mission's [camera] already gives the intrinsics "
+                f"({mission.camera.model.source})"
+            )
         fx, fy, cx, cy = _floats(a.intrinsics, 4, "--intrinsics", "fx,fy,cx,cy")
         if fx <= 0 or fy <= 0:
             raise UsageError(f"--intrinsics {a.intrinsics!r}: fx and fy must be positive")
-        k = CameraIntrinsics(w, h, fx, fy, cx, cy)
+        camera = mission.camera_model_for(CameraIntrinsics(w, h, fx, fy, cx, cy))
     else:
-        k = default_intrinsics(mission, w, h)
-    clf = CellClassifier(mission.grid, ColorTable.from_mission(mission))
-    cells = clf.classify(image, k, pose[:3], pose[3:])
+        camera = mission.camera_model(w, h)
+    clf = CellClassifier(mission.grid, ColorTable.from_mission(mission), mount=mission.camera.mount)
+    cells = clf.classify(image, camera, pose[:3], pose[3:])
     if not cells:
         x0, y0, x1, y1 = mission.grid.extent_enu_m()
         raise UsageError(

@@ -1,62 +1,63 @@
 """The colour table vision classifies against, built from the mission's ``[colors]``.
 
-Colour space: OpenCV HSV, reduced to the **chroma vector** ``s * (cos h, sin h)`` (s the
-saturation in 0..1, h the hue angle). A uniform brightness change scales R, G and B
-alike and leaves hue and saturation unchanged, so the chroma vector does not move when the
-projectors dim, the camera's gain changes or the illumination has a gradient; only noise
-in dark pixels moves it. Whites and greys (the free floor) sit at the origin.
+The metric is the kernel's (:func:`rhtl.colors.chroma_value_from_rgb`): the HSV chroma
+vector ``s (cos h, sin h)``, blind to brightness; the checks that refuse colours a camera
+cannot tell apart are the kernel's too (:func:`rhtl.colors.check_camera_colors`), so
+``rhtl run`` refuses them before any child starts with the same verdict as here.
 
-Because brightness is discarded, two colours that differ only in brightness cannot be
-told apart: the table refuses colours whose chroma vectors are closer than
-``MIN_SEPARATION`` (a "clash", naming both and the ``[colors]`` key), and colours too
-dark to classify (value below ``MIN_VALUE``) since they are hard to tell from a shadow
-or a grid line.
+A table holds, per label (the requests and ``free``), the chroma the camera is expected to
+see and an acceptance radius (``tolerance``), once for the floor outside every projector
+region and once per region (``[[colors.region]]``):
+
+* **calibrated** (``rhtl vision calibrate`` wrote ``seen`` and ``tolerance``): the measured
+  appearance, so a projector's colour cast (its white point) or a region lit by another
+  projector is expected rather than misread;
+* **nominal**: the projector colours themselves, with no tolerance (the classifier then
+  accepts a pixel within half the table's smallest colour separation, as before).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-from rhtl.mission import RGB, Mission
+from rhtl.colors import (
+    FREE,
+    MissionColors,
+    check_camera_colors,
+    chroma_value_from_rgb,
+    pick_colors,
+)
+from rhtl.grid import Cell, Grid
+from rhtl.mission import RGB, Mission, MissionError
 
-MIN_SEPARATION = 0.3  # chroma-vector distance between any two colours of the table
-MIN_VALUE = 80  # HSV value (0..255) of every colour of the table
-FREE = "free"
 UNKNOWN = "unknown"
-
-
-class ColorTableError(ValueError):
-    """A colour table the classifier cannot use; ``str()`` names the colours and key."""
+# Colour-table errors are mission errors: one line naming the file and the [colors] key.
+ColorTableError = MissionError
 
 
 def chroma_from_bgr(bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Chroma vectors (..., 2) and HSV values (...) in 0..255 of uint8 BGR pixels (..., 3)."""
-    flat = np.ascontiguousarray(bgr, dtype=np.uint8).reshape(-1, 1, 3)
-    hsv = cv2.cvtColor(flat, cv2.COLOR_BGR2HSV).reshape(-1, 3).astype(np.float32)
-    angle = hsv[:, 0] * (np.pi / 90.0)  # OpenCV hue is 0..179 for 0..358 degrees
-    sat = hsv[:, 1] / 255.0
-    chroma = np.stack([sat * np.cos(angle), sat * np.sin(angle)], axis=1)
-    shape = bgr.shape[:-1]
-    return chroma.reshape(*shape, 2), hsv[:, 2].reshape(shape)
+    return chroma_value_from_rgb(np.asarray(bgr)[..., ::-1])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ColorTable:
-    """Label names (``free`` included), their RGB, their chroma vectors, and which
-    labels are avoidance requests."""
+    """Label names (``free`` included), their nominal RGB, and per region (index 0: outside
+    every region) the expected chroma (R, K, 2) and tolerance (R, K) or None (nominal)."""
 
     names: tuple[str, ...]
     rgb: tuple[RGB, ...]
-    chroma: np.ndarray  # (K, 2)
+    chroma_by_region: np.ndarray  # (R, K, 2)
+    tolerance_by_region: np.ndarray | None  # (R, K), None: not calibrated
     avoid: frozenset[str]
+    region_map: np.ndarray | None = None  # (nx, ny) region index of every cell
     source: str = "<table>"
 
     @classmethod
     def from_mission(cls, mission: Mission) -> ColorTable:
-        return cls.from_rgb(mission.color_table, avoid=mission.spec.avoid, source=mission.source)
+        return cls.from_colors(mission.colors, mission.spec.avoid, mission.source, mission.grid)
 
     @classmethod
     def from_rgb(
@@ -65,52 +66,60 @@ class ColorTable:
         avoid: tuple[str, ...] | frozenset[str] = (),
         source: str = "<table>",
     ) -> ColorTable:
+        """A nominal table from ``{label: rgb}`` (``free`` required)."""
         if FREE not in table_rgb:
-            raise ColorTableError(f"{source}: [colors]: no colour for the free floor ('free')")
-        names = tuple(table_rgb)
-        rgb = tuple(tuple(int(c) for c in table_rgb[n]) for n in names)
-        bgr = np.array([[c[2], c[1], c[0]] for c in rgb], dtype=np.uint8)
-        chroma, value = chroma_from_bgr(bgr)
-        for name, v, c in zip(names, value, rgb, strict=True):
-            if v < MIN_VALUE:
-                raise ColorTableError(
-                    f"{source}: [colors].{name}: colour {_hex(c)} is too dark to classify "
-                    f"(HSV value {int(v)} < {MIN_VALUE}); use a brighter colour"
-                )
-        for i in range(len(names)):
-            for j in range(i + 1, len(names)):
-                d = float(np.linalg.norm(chroma[i] - chroma[j]))
-                if d < MIN_SEPARATION:
-                    a, b = (i, j) if names[j] == FREE else (j, i)  # name the request's key
-                    raise ColorTableError(
-                        f"{source}: [colors].{names[a]}: colour {_hex(rgb[a])} clashes with "
-                        f"'{names[b]}' {_hex(rgb[b])} (hue/saturation distance {d:.2f} < "
-                        f"{MIN_SEPARATION}; brightness alone cannot tell them apart)"
-                    )
-        free_i = names.index(FREE)
-        for i in range(len(names)):
-            for j in range(len(names)):
-                if FREE in (names[i], names[j]) or i == j:
-                    continue
-                d = _segment_distance(chroma[j], chroma[free_i], chroma[i])
-                if d < MIN_SEPARATION:
-                    raise ColorTableError(
-                        f"{source}: [colors].{names[j]}: colour {_hex(rgb[j])} lies near the "
-                        f"wash-out line from 'free' to '{names[i]}' {_hex(rgb[i])} (distance "
-                        f"{d:.2f} < {MIN_SEPARATION}): under room light they look alike"
-                    )
-        missing = set(avoid) - set(names)
+            raise ColorTableError(source, "[colors]", "no colour for the free floor ('free')")
+        requests = [n for n in table_rgb if n != FREE]
+        colors = pick_colors(requests, table_rgb)
+        missing = set(avoid) - set(table_rgb)
         if missing:
             raise ColorTableError(
-                f"{source}: [colors]: no colour for avoided request(s) {sorted(missing)}"
+                source, "[colors]", f"no colour for avoided request(s) {sorted(missing)}"
             )
+        return cls.from_colors(colors, tuple(avoid), source, None)
+
+    @classmethod
+    def from_colors(
+        cls, colors: MissionColors, avoid: tuple[str, ...], source: str, grid: Grid | None
+    ) -> ColorTable:
+        check_camera_colors(colors, source)
+        names = tuple(n for n, _ in colors.nominal)
+        rgb = tuple(c for _, c in colors.nominal)
+        nominal, _ = chroma_value_from_rgb(np.array(rgb, dtype=np.float32))
+        regions = (None, *colors.regions)
+        chroma = np.repeat(nominal[None], len(regions), axis=0)
+        tolerance = None
+        if colors.calibrated:
+            tolerance = np.zeros((len(regions), len(names)), dtype=np.float32)
+            for r, region in enumerate(regions):
+                seen = colors.seen_in(region)
+                srgb = np.array([seen[n].seen_rgb for n in names], dtype=np.float32)
+                chroma[r], _ = chroma_value_from_rgb(srgb)
+                tolerance[r] = [seen[n].tolerance for n in names]
+        region_map = None
+        if grid is not None and colors.regions:
+            region_map = np.zeros(grid.size, dtype=np.intp)
+            for r, region in enumerate(colors.regions, start=1):
+                (x0, y0), (x1, y1) = region.cell_min, region.cell_max
+                region_map[x0 : x1 + 1, y0 : y1 + 1] = r
         return cls(
             names=names,
-            rgb=rgb,  # type: ignore[arg-type]
-            chroma=chroma.astype(np.float32),
+            rgb=rgb,
+            chroma_by_region=chroma.astype(np.float32),
+            tolerance_by_region=tolerance,
             avoid=frozenset(avoid),
+            region_map=region_map,
             source=source,
         )
+
+    @property
+    def chroma(self) -> np.ndarray:
+        """Expected chroma (K, 2) outside every region."""
+        return self.chroma_by_region[0]
+
+    @property
+    def calibrated(self) -> bool:
+        return self.tolerance_by_region is not None
 
     @property
     def free_index(self) -> int:
@@ -118,45 +127,52 @@ class ColorTable:
 
     @property
     def min_separation(self) -> float:
+        """The smallest chroma distance between two labels of the same region."""
         k = len(self.names)
         d = [
-            float(np.linalg.norm(self.chroma[i] - self.chroma[j]))
+            float(np.linalg.norm(c[i] - c[j]))
+            for c in self.chroma_by_region
             for i in range(k)
             for j in range(i + 1, k)
         ]
         return min(d) if d else 2.0
 
-
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    v = b - a
-    t = float(np.clip(np.dot(p - a, v) / max(float(np.dot(v, v)), 1e-12), 0.0, 1.0))
-    return float(np.linalg.norm(p - a - t * v))
+    def regions_of(self, cells: list[Cell]) -> np.ndarray:
+        """Region index (N,) of each cell (0: outside every region)."""
+        if self.region_map is None or not cells:
+            return np.zeros(len(cells), dtype=np.intp)
+        arr = np.asarray(cells, dtype=np.intp)
+        return self.region_map[arr[:, 0], arr[:, 1]]
 
 
 def washout_labels(
-    chroma: np.ndarray, table: ColorTable, free_radius: float | np.ndarray, tolerance: float
+    chroma: np.ndarray,
+    table_chroma: np.ndarray,
+    free_index: int,
+    free_radius: float | np.ndarray,
+    tolerance: float,
 ) -> np.ndarray:
-    """Label indices (N,) of chroma vectors (N, 2) under the wash-out model, -1 for none.
+    """Label indices (N,) of chroma vectors (N, 2) under the wash-out model, -1 for none;
+    ``table_chroma`` (N, K, 2) is each vector's table (its cell's region).
 
     Room light mixed into a projected colour moves its chroma along the segment from the
     free floor's chroma to the pure colour. A vector within ``free_radius`` of the free
-    chroma (a scalar or one radius per vector) is free; otherwise it takes the colour whose segment is nearest, if nearer
-    than ``tolerance``."""
-    cf = table.chroma[table.free_index]
-    rel = chroma - cf  # (N, 2)
-    out = np.full(len(chroma), -1, dtype=np.intp)
+    chroma (a scalar or one radius per vector) is free; otherwise it takes the colour whose
+    segment is nearest, if nearer than ``tolerance``."""
+    n, k = table_chroma.shape[:2]
+    cf = table_chroma[:, free_index]  # (N, 2)
+    rel = chroma - cf
+    out = np.full(n, -1, dtype=np.intp)
     free = np.linalg.norm(rel, axis=1) < free_radius
-    others = [i for i in range(len(table.names)) if i != table.free_index]
-    if others:
-        v = table.chroma[others] - cf  # (K', 2)
-        t = np.clip((rel @ v.T) / np.maximum((v * v).sum(axis=1), 1e-12), 0.0, 1.0)  # (N, K')
-        d = np.linalg.norm(rel[:, None, :] - t[..., None] * v[None], axis=2)
+    others = np.array([i for i in range(k) if i != free_index], dtype=np.intp)
+    if len(others):
+        v = table_chroma[:, others] - cf[:, None]  # (N, K', 2)
+        t = np.clip(
+            (rel[:, None, :] * v).sum(axis=2) / np.maximum((v * v).sum(axis=2), 1e-12), 0.0, 1.0
+        )
+        d = np.linalg.norm(rel[:, None, :] - t[..., None] * v, axis=2)  # (N, K')
         best = d.argmin(axis=1)
-        ok = d[np.arange(len(chroma)), best] < tolerance
-        out[ok] = np.asarray(others)[best[ok]]
-    out[free] = table.free_index
+        ok = d[np.arange(n), best] < tolerance
+        out[ok] = others[best[ok]]
+    out[free] = free_index
     return out
-
-
-def _hex(rgb: RGB | tuple[int, ...]) -> str:
-    return "#{:02x}{:02x}{:02x}".format(*rgb)

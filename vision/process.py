@@ -4,7 +4,9 @@ frame, on zenoh.
 Two parts, so the logic is testable without sockets:
 
 * :class:`VisionPipeline` (no I/O): frame + pose at exposure time -> classify
-  (:mod:`vision.classifier`) -> temporal fusion (:mod:`vision.fusion`) ->
+  (:mod:`vision.classifier`, with the mission's camera model: the calibrated intrinsics and
+  distortion resized to the frame, else the frame's own intrinsics, and the mount) ->
+  temporal fusion (:mod:`vision.fusion`) ->
   :class:`rhtl.messages.Observation` with ``t_s`` = the frame's time, the vehicle's cell,
   and every cell of the sensing window (the fused label, ``unknown`` where not seen).
 * :class:`VisionProcess` wires it to zenoh on a session opened by ``main()``: poses go
@@ -33,6 +35,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from rhtl import keys
+from rhtl.camera_model import CameraModel
 from rhtl.messages import CameraFrame, MessageError, MocapPose, Observation
 from rhtl.mission import Mission
 from vision.classifier import CellClassifier, ClassifierParams
@@ -61,7 +64,10 @@ class VisionPipeline:
         self.mission = mission
         self.settings = settings or VisionSettings()
         self.table = ColorTable.from_mission(mission)
-        self.classifier = CellClassifier(mission.grid, self.table, self.settings.classifier)
+        self.classifier = CellClassifier(
+            mission.grid, self.table, self.settings.classifier, mission.camera.mount
+        )
+        self.intrinsics_mismatches = 0
         self.fusion = CellFusion(
             avoid=frozenset(mission.spec.avoid),
             window=self.settings.fusion_window,
@@ -74,7 +80,7 @@ class VisionPipeline:
         if pose is None:
             return Observation(t_s=t, frame_seq=frame.seq, vehicle_cell=None, cells=())
         raw = self.classifier.classify(
-            frame.image_bgr, frame.intrinsics, pose.pos_enu_m, pose.quat_enu_flu_wxyz
+            frame.image_bgr, self._camera(frame), pose.pos_enu_m, pose.quat_enu_flu_wxyz
         )
         self.fusion.update(t, raw)
         self._frames += 1
@@ -87,6 +93,31 @@ class VisionPipeline:
             else ()
         )
         return Observation(t_s=t, frame_seq=frame.seq, vehicle_cell=cell, cells=cells)
+
+    def _camera(self, frame: CameraFrame) -> CameraModel:
+        """The mission's camera for this frame. When the mission is calibrated and the frame
+        says otherwise (a camera publisher started with other intrinsics), the calibration
+        wins, loudly: its distortion belongs to its own intrinsics."""
+        model = self.mission.camera_model_for(frame.intrinsics)
+        k, m = frame.intrinsics, model.intrinsics
+        if self.mission.camera.model is not None and (
+            abs(k.fx - m.fx) > 0.01 * m.fx
+            or abs(k.fy - m.fy) > 0.01 * m.fy
+            or abs(k.cx - m.cx) > 2.0
+            or abs(k.cy - m.cy) > 2.0
+        ):
+            self.intrinsics_mismatches += 1
+            if self.intrinsics_mismatches == 1:
+                log.warning(
+                    "frames carry intrinsics %s but the mission's camera (%s) resized to %dx%d "
+                    "is %s; using the mission's",
+                    k,
+                    self.mission.camera.model.source,
+                    k.width,
+                    k.height,
+                    m,
+                )
+        return model
 
 
 @dataclass

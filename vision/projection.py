@@ -1,9 +1,19 @@
 """Camera geometry for vision: floor points and grid-cell inner regions into the image.
 
-The camera is an ideal pinhole at the body origin, mounted as
-:data:`rhtl.frames.R_FLU_FROM_CAM` says; the floor is the plane z = 0 of ENU. A world
-point P projects to ``K R_cam_enu (P - C)`` with C the camera position and
-``R_enu_cam = R(q_enu_flu) R_FLU_FROM_CAM``. Pixel centres are at integer coordinates.
+The camera is the mission's (:mod:`rhtl.camera_model`): OpenCV's pinhole-plus-distortion
+model, mounted on the body at ``offset_flu_m`` and turned by ``R_flu_cam`` (the nominal
+mount looks straight down, :data:`rhtl.frames.R_FLU_FROM_CAM`); the floor is the plane
+z = 0 of ENU. A world point P goes into the optical frame as ``R_cam_enu (P - C)`` with
+``R_enu_cam = R(q_enu_flu) R_flu_cam`` and the camera centre
+``C = p_enu + R(q_enu_flu) offset_flu``, then through the lens model to pixels. Pixel
+centres are at integer coordinates.
+
+**Undistortion without warping.** Lens distortion is handled by projecting the sample
+points *through* the distortion model (what ``cv2.projectPoints`` computes), which is
+exactly what sampling an undistorted image at the pinhole projections would give, without
+resampling the frame. Floor points whose undistorted radius lies beyond the image border's
+(:attr:`rhtl.camera_model.CameraModel.max_radius`) are out of view: the polynomial folds
+back there and would put them inside the image.
 
 For classification we never warp the image: each cell's *inner region* (the cell shrunk
 by a margin on every side, away from the grid lines and the blur across them) is sampled
@@ -23,16 +33,16 @@ of dθ moves the projection by h dθ / cos² of that angle (5.6 times the nadir 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from rhtl.frames import R_FLU_FROM_CAM, quat_to_matrix
+from rhtl.camera_model import CameraModel, CameraMount
+from rhtl.frames import quat_to_matrix
 from rhtl.grid import Cell, Grid
-from rhtl.messages import CameraIntrinsics
-from rhtl.mission import Mission
 
 
 class VisionError(ValueError):
@@ -49,8 +59,12 @@ class CameraPose:
 
     @classmethod
     def from_body(
-        cls, pos_enu_m: Sequence[float], quat_enu_flu_wxyz: Sequence[float]
+        cls,
+        pos_enu_m: Sequence[float],
+        quat_enu_flu_wxyz: Sequence[float],
+        mount: CameraMount | None = None,
     ) -> CameraPose:
+        """The camera's pose from the body's (ENU position, FLU -> ENU attitude)."""
         pos = np.asarray(pos_enu_m, dtype=float)
         q = np.asarray(quat_enu_flu_wxyz, dtype=float)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
@@ -59,29 +73,19 @@ class CameraPose:
             raise VisionError(
                 f"camera attitude {list(quat_enu_flu_wxyz)}: expected a non-zero quaternion (w, x, y, z)"
             )
-        r_enu_cam = quat_to_matrix(tuple(float(c) for c in q)) @ R_FLU_FROM_CAM
-        return cls(r_cam_enu=r_enu_cam.T, pos_enu_m=pos)
-
-
-def intrinsics_matrix(k: CameraIntrinsics) -> np.ndarray:
-    return np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
-
-
-def default_intrinsics(mission: Mission, width: int, height: int) -> CameraIntrinsics:
-    """The SITL camera's default intrinsics for an image of this size: the shorter image
-    side spans the sensing window plus half a cell on each side from the mission altitude
-    (same rule as ``sitl.camera.CameraConfig``)."""
-    s = max(mission.vehicle.sensing)
-    half_m = (s + 1) * mission.grid.cell_m / 2.0
-    f = (min(width, height) / 2.0) * mission.vehicle.altitude_m / half_m
-    return CameraIntrinsics(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
+        m = mount or CameraMount()
+        r_enu_flu = quat_to_matrix(tuple(float(c) for c in q))
+        r_enu_cam = r_enu_flu @ m.r_flu_cam
+        centre = pos + r_enu_flu @ np.asarray(m.offset_flu_m, dtype=float)
+        return cls(r_cam_enu=r_enu_cam.T, pos_enu_m=centre)
 
 
 def project_floor_points(
-    points_xy_m: np.ndarray, pose: CameraPose, k: CameraIntrinsics
+    points_xy_m: np.ndarray, pose: CameraPose, model: CameraModel
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (..., 2) and depths (...) of floor points (..., 2) (ENU x, y; z = 0).
-    Pixels of points with depth <= 0 are meaningless."""
+    """Pixels (..., 2) of floor points (..., 2) (ENU x, y; z = 0) and whether each is in the
+    camera's field (in front of it and inside the calibrated radius); the pixels of points
+    out of the field are meaningless."""
     pts = np.asarray(points_xy_m, dtype=float)
     rel = np.empty((*pts.shape[:-1], 3))
     rel[..., 0] = pts[..., 0] - pose.pos_enu_m[0]
@@ -90,28 +94,24 @@ def project_floor_points(
     cam = rel @ pose.r_cam_enu.T
     depth = cam[..., 2]
     safe = np.where(depth > 1e-9, depth, 1e-9)
-    uv = np.empty((*pts.shape[:-1], 2))
-    uv[..., 0] = k.fx * cam[..., 0] / safe + k.cx
-    uv[..., 1] = k.fy * cam[..., 1] / safe + k.cy
-    return uv, depth
+    xy = cam[..., :2] / safe[..., None]
+    in_field = depth > 1e-6
+    if not model.is_pinhole:
+        r_max = model.max_radius * 1.001
+        in_field &= (xy[..., 0] ** 2 + xy[..., 1] ** 2) <= r_max * r_max
+    return model.pixels_from_normalized(xy), in_field
 
 
 def floor_footprint_cells(
-    grid: Grid, pose: CameraPose, k: CameraIntrinsics, max_range_m: float = 30.0
+    grid: Grid, pose: CameraPose, model: CameraModel, max_range_m: float = 30.0
 ) -> list[Cell]:
     """Grid cells that may be in view: those overlapping the bounding box of the floor
-    seen through the image corners (rays above the horizon are cut at ``max_range_m``
+    seen through the image border (rays above the horizon are cut at ``max_range_m``
     horizontally). Empty if the camera is not above the floor."""
     z = float(pose.pos_enu_m[2])
     if z <= 1e-6:
         return []
-    r_enu_cam = pose.r_cam_enu.T
-    k_inv = np.linalg.inv(intrinsics_matrix(k))
-    corners = np.array(
-        [[0, 0, 1], [k.width - 1, 0, 1], [0, k.height - 1, 1], [k.width - 1, k.height - 1, 1]],
-        dtype=float,
-    )
-    rays = corners @ k_inv.T @ r_enu_cam.T  # ENU directions
+    rays = _border_rays_cam(model) @ pose.r_cam_enu  # ENU directions (rows)
     xs, ys = [], []
     for d in rays:
         horiz = math.hypot(d[0], d[1])
@@ -127,6 +127,17 @@ def floor_footprint_cells(
     j0 = max(0, math.floor((min(ys) - y0) / grid.cell_m))
     j1 = min(grid.size[1] - 1, math.floor((max(ys) - y0) / grid.cell_m))
     return [(i, j) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1)]
+
+
+@functools.lru_cache(maxsize=32)
+def _border_rays_cam(model: CameraModel) -> np.ndarray:
+    """Optical-frame directions (M, 3) through the image border (its corners for a pinhole,
+    whose footprint is the corners' convex hull; the whole border for a distorted lens)."""
+    per_side = 1 if model.is_pinhole else 12
+    xy = model.normalized_from_pixels(model.border_pixels(per_side))
+    rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    rays.flags.writeable = False
+    return rays
 
 
 class CellSampler:
@@ -153,7 +164,7 @@ class CellSampler:
         self,
         cells: Sequence[Cell],
         pose: CameraPose,
-        k: CameraIntrinsics,
+        model: CameraModel,
         border_px: float = 1.0,
         min_size_px: float = 4.0,
         max_view_angle_deg: float = 90.0,
@@ -164,12 +175,12 @@ class CellSampler:
             return [], np.zeros((0, self.samples_per_cell, 2), dtype=np.intp)
         arr = np.asarray(cells, dtype=float)
         origin = np.asarray(self.grid.origin_enu_m) + arr * self.grid.cell_m  # (N, 2) SW corners
-        corner_uv, corner_depth = project_floor_points(
-            origin[:, None, :] + self._corners[None], pose, k
+        corner_uv, corner_in_field = project_floor_points(
+            origin[:, None, :] + self._corners[None], pose, model
         )
-        lo, hi_u, hi_v = border_px, k.width - 1 - border_px, k.height - 1 - border_px
+        lo, hi_u, hi_v = border_px, model.width - 1 - border_px, model.height - 1 - border_px
         inside = (
-            np.all(corner_depth > 1e-6, axis=1)
+            np.all(corner_in_field, axis=1)
             & np.all(corner_uv[..., 0] >= lo, axis=1)
             & np.all(corner_uv[..., 0] <= hi_u, axis=1)
             & np.all(corner_uv[..., 1] >= lo, axis=1)
@@ -188,8 +199,22 @@ class CellSampler:
         idx = np.flatnonzero(keep)
         if len(idx) == 0:
             return [], np.zeros((0, self.samples_per_cell, 2), dtype=np.intp)
-        uv, _ = project_floor_points(origin[idx][:, None, :] + self._lattice[None], pose, k)
+        uv, in_field = project_floor_points(
+            origin[idx][:, None, :] + self._lattice[None], pose, model
+        )
+        if not model.is_pinhole:  # curved edges: every sample must be in the image
+            ok = np.all(
+                in_field
+                & (uv[..., 0] >= lo)
+                & (uv[..., 0] <= hi_u)
+                & (uv[..., 1] >= lo)
+                & (uv[..., 1] <= hi_v),
+                axis=1,
+            )
+            idx, uv = idx[ok], uv[ok]
+            if len(idx) == 0:
+                return [], np.zeros((0, self.samples_per_cell, 2), dtype=np.intp)
         pix = np.rint(uv).astype(np.intp)
-        np.clip(pix[..., 0], 0, k.width - 1, out=pix[..., 0])
-        np.clip(pix[..., 1], 0, k.height - 1, out=pix[..., 1])
+        np.clip(pix[..., 0], 0, model.width - 1, out=pix[..., 0])
+        np.clip(pix[..., 1], 0, model.height - 1, out=pix[..., 1])
         return [cells[int(i)] for i in idx], pix

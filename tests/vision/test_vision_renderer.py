@@ -148,10 +148,8 @@ def test_camera_on_the_floor_sees_a_dark_frame_and_sky_is_masked(mission: Missio
 
 @pytest.mark.parametrize("size", [(320, 240), (640, 480), (240, 320), (200, 200)])
 def test_vision_default_intrinsics_match_the_sitl_camera(mission: Mission, size) -> None:
-    from vision.projection import default_intrinsics
-
     w, h = size
-    a = default_intrinsics(mission, w, h)
+    a = mission.camera_model(w, h).intrinsics
     b = CameraConfig(width=w, height=h).intrinsics_for(mission)
     assert (a.width, a.height) == (b.width, b.height) == (w, h)
     assert (a.fx, a.fy, a.cx, a.cy) == pytest.approx((b.fx, b.fy, b.cx, b.cy), rel=1e-12)
