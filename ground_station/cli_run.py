@@ -54,7 +54,13 @@ from ground_station.run_summary import (
     build_summary,
 )
 from rhtl import keys
-from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
+from rhtl.mission import (
+    Mission,
+    MissionError,
+    load_mission,
+    require_camera,
+    require_flight_triggers,
+)
 from rhtl.processes import ProcessSupervisor, terminate_on_sigterm
 
 log = logging.getLogger(__name__)
@@ -83,6 +89,7 @@ def main(argv: list[str]) -> int:
     try:
         mission = load_mission(args.mission_path)
         require_flight_triggers(mission)
+        require_camera(mission)  # the SITL renders and vision classifies: colours must separate
     except MissionError as exc:
         print(f"rhtl run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

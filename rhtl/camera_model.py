@@ -191,8 +191,9 @@ class CameraModel:
 @functools.lru_cache(maxsize=64)
 def _field_radius(model: CameraModel) -> float:
     border = model.border_pixels(16)
-    xy = model.normalized_from_pixels(border)
-    back = model.pixels_from_normalized(xy)
+    with np.errstate(all="ignore"):  # diverging coefficients are reported below
+        xy = model.normalized_from_pixels(border)
+        back = model.pixels_from_normalized(xy)
     if not np.all(np.isfinite(back)) or float(np.abs(back - border).max()) > 0.05:
         raise CameraModelError(
             f"{model.source}: the distortion coefficients {list(model.distortion)} cannot be "

@@ -10,8 +10,9 @@ classifier measures every pixel with :func:`chroma_value_from_rgb`, and the chec
 use the same function, so "separable" means separable to the classifier.
 
 **Nominal colours** (what the projectors show) come from the mission's ``[colors]``, else
-the paper's five (Sec. V-A), else the spare colours in order: together they fill the colour
-wheel every 30 degrees, twelve fully saturated colours, which the classifier separates
+the paper's five (Sec. V-A) for the paper's request names, else the first free colour of
+the palette (the paper's five, then seven spares): together they fill the colour wheel
+every 30 degrees, twelve fully saturated colours, which the classifier separates
 (chord 0.43, wash-out-line distance 0.42, both above :data:`MIN_SEPARATION`). A thirteenth
 cannot be separated from its neighbours by hue and saturation; requests beyond twelve get
 colours at the midpoints for drawing, and :func:`check_camera_colors` refuses them for a
@@ -168,22 +169,28 @@ def default_colors(requests: Sequence[str]) -> MissionColors:
 
 
 def pick_colors(requests: Sequence[str], given: Mapping[str, RGB]) -> MissionColors:
-    """Nominal colours: the given ones, then the paper's, then the spares in order (see the
-    module docstring); beyond twelve, drawing colours the camera cannot separate."""
+    """Nominal colours: the given ones; a request named as in the paper gets the paper's
+    colour; every other request the first colour of the palette (the paper's five, then the
+    spares) that is neither taken nor the paper colour of a request of this mission; beyond
+    twelve, drawing colours the camera cannot separate (see the module docstring)."""
     table = dict(given)
-    spare = [c for c in SPARE_COLORS_RGB if c not in table.values()]
+    names = list(dict.fromkeys(requests))
+    reserved = {PAPER_COLORS_RGB[n] for n in names if n in PAPER_COLORS_RGB and n not in table}
+    palette = [*PAPER_COLORS_RGB.values(), *SPARE_COLORS_RGB]
     drawing = [_hue_rgb(15.0 + 30.0 * i) for i in range(12)]
-    for name in dict.fromkeys(requests):
+    for name in names:
         if name in table:
             continue
         colour = PAPER_COLORS_RGB.get(name)
         if colour is None or colour in table.values():
-            pool = spare or drawing or [_hue_rgb(7.5 + 15.0 * len(table))]
-            colour = pool.pop(0)
+            taken = set(table.values())
+            free_palette = [c for c in palette if c not in taken and c not in reserved]
+            free_drawing = [c for c in drawing if c not in taken]
+            pool = free_palette or free_drawing or [_hue_rgb(7.5 + 15.0 * len(table))]
+            colour = pool[0]
         table[name] = colour
     free = table.pop(FREE, FREE_COLOR_RGB)
-    ordered = [(n, table[n]) for n in dict.fromkeys(requests)]
-    return MissionColors(nominal=(*ordered, (FREE, free)))
+    return MissionColors(nominal=(*((n, table[n]) for n in names), (FREE, free)))
 
 
 def _hue_rgb(hue_deg: float) -> RGB:

@@ -8,7 +8,7 @@ the body's front) over the floor plane z = 0 of the ENU frame. The floor is a te
 (cells in the mission's colours, dark grid lines between them, a dark lab floor around the
 grid). For a pinhole a frame is ``cv2.warpPerspective`` of that texture with the
 floor→image homography ``K [r1 r2 t]`` of the true pose, tilt included; with distortion
-every pixel's ray is undistorted once with OpenCV's own ``cv2.undistortPointsIter`` (not
+every pixel's ray is undistorted once with OpenCV's own iterative ``undistortPoints`` (not
 vision's code, so the loop checks one implementation against another) and a frame is
 ``cv2.remap`` of the texture through the floor homography of those rays. Pixel centres are
 at integer coordinates.
@@ -52,7 +52,7 @@ from rhtl.camera_model import CameraModel
 from rhtl.frames import quat_to_matrix
 from rhtl.grid import Cell
 from rhtl.messages import CameraIntrinsics
-from rhtl.mission import Mission
+from rhtl.mission import Mission, require_camera
 
 WhitePoint = tuple[float, float, float]
 # (south-west cell, north-east cell, white point): a rectangle lit by one projector
@@ -137,6 +137,7 @@ class FloorRenderer:
     """Renders BGR frames of the floor for given labels and camera pose."""
 
     def __init__(self, mission: Mission, config: CameraConfig | None = None, seed: int = 0) -> None:
+        require_camera(mission)  # a rendered floor whose colours vision cannot separate is useless
         self.mission = mission
         self.config = config or CameraConfig()
         self.seed = seed
@@ -258,9 +259,12 @@ class FloorRenderer:
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         pix = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
         criteria = (_cv2.TERM_CRITERIA_COUNT | _cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-        xy = _cv2.undistortPointsIter(
-            pix, self._k, self.model.dist_coeffs, None, None, criteria
-        ).reshape(-1, 2)
+        iterate = getattr(_cv2, "undistortPointsIter", None)  # OpenCV 4; 5 takes criteria
+        if iterate is not None:
+            xy = iterate(pix, self._k, self.model.dist_coeffs, None, None, criteria)
+        else:
+            xy = _cv2.undistortPoints(pix, self._k, self.model.dist_coeffs, criteria=criteria)
+        xy = xy.reshape(-1, 2)
         return np.vstack([xy.T, np.ones(len(xy))])
 
     # ------------------------------------------------------------------ render
