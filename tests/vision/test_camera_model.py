@@ -84,7 +84,7 @@ def test_resizing_matches_resizing_the_image() -> None:
 
 
 def test_folding_coefficients_are_refused() -> None:
-    with pytest.raises(CameraModelError, match="fold|monotonic"):
+    with pytest.raises(CameraModelError, match=r"fold|monotonic"):
         _ = CameraModel(K640, (-1.5, 0.0, 0.0, 0.0, 0.0), "bad").max_radius
     with pytest.raises(CameraModelError, match="14 is not supported"):
         CameraModel(K640, (0.0,) * 14, "tilted")
