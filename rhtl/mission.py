@@ -242,9 +242,8 @@ class _Parser(FieldReader):
                     f"the start cell {list(vehicle.start)} holds avoidance request '{d.request}' from the start",
                 )
         requests = [n for n, _ in static] + list(spec.avoid) + [n for n, _ in spec.service]
-        colors = parse_colors(
-            self, self.table(doc, "colors", "[colors]", required=False), requests, grid
-        )
+        reader, colors_table = self.colors_table(doc)
+        colors = parse_colors(reader, colors_table, requests, grid)
         camera = parse_camera(
             self, self.table(doc, "camera", "[camera]", required=False), self.base_dir
         )
@@ -259,6 +258,27 @@ class _Parser(FieldReader):
             camera=camera,
             source=self.source,
         )
+
+    def colors_table(self, doc: Mapping[str, Any]) -> tuple[FieldReader, dict]:
+        """``[colors]``, or the ``[colors]`` of the file ``colors = "FILE"`` names (what
+        ``rhtl vision calibrate`` writes), relative to the mission file."""
+        value = doc.get("colors")
+        if not isinstance(value, str):
+            return self, self.table(doc, "colors", "[colors]", required=False)
+        path = Path(value)
+        if not path.is_absolute() and self.base_dir is not None:
+            path = self.base_dir / path
+        try:
+            other = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise self.fail("colors", f"{path}: no such file") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise self.fail("colors", f"{path}: cannot read the file ({exc})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise self.fail("colors", f"{path}: not valid TOML ({exc})") from None
+        reader = FieldReader(str(path))
+        reader.unknown_keys(other, {"colors"}, "")
+        return reader, reader.table(other, "colors", "[colors]")
 
     def grid(self, t: dict) -> Grid:
         self.unknown_keys(t, {"size", "cell_m", "origin_enu_m"}, "[grid]")

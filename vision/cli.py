@@ -4,7 +4,9 @@
   :class:`vision.process.VisionProcess` until SIGINT/SIGTERM, printing one ``ready`` line.
 * ``rhtl vision classify IMAGE.png --mission M.toml --pose "x,y,z,qw,qx,qy,qz"
   [--intrinsics fx,fy,cx,cy]`` prints ``{"cells": [{"cell": [x, y], "label": ...,
-  "confidence": ...}], "vehicle_cell": [x, y] | null}``. The camera is the mission's
+  "confidence": ...}], "vehicle_cell": [x, y] | null}``.
+* ``rhtl vision calibrate MISSION --frames DIR | --zenoh-connect ...`` learns the colours'
+  appearance and writes a ``[colors]`` table (:mod:`vision.calibrate_cli`). The camera is the mission's
   ``[camera]`` (resized to the image); without one, ``--intrinsics`` or else the default
   camera for the image size (:func:`rhtl.camera_model.default_intrinsics`).
 
@@ -127,7 +129,8 @@ def process_main(argv: list[str]) -> int:
     p = _Parser(
         prog="rhtl vision",
         description="vision process: classify camera frames, publish observations on zenoh",
-        epilog="rhtl vision classify IMAGE --mission M --pose ... : classify one image",
+        epilog="rhtl vision classify IMAGE --mission M --pose ... : classify one image; "
+        "rhtl vision calibrate M (--frames DIR | --zenoh-connect EP): learn the colours",
     )
     p.add_argument("mission", help="mission TOML (grid, sensing window, colours)")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="LOCATOR")
@@ -183,6 +186,10 @@ def main(argv: list[str]) -> int:
     try:
         if argv and argv[0] == "classify":
             return classify_main(argv[1:])
+        if argv and argv[0] == "calibrate":
+            from vision.calibrate_cli import main as calibrate_main
+
+            return calibrate_main(argv[1:])
         return process_main(argv)
     except (UsageError, MissionError, ColorTableError, VisionError) as exc:
         print(f"rhtl vision: {exc}", file=sys.stderr)

@@ -156,14 +156,18 @@ def washout_labels(
     ``table_chroma`` (N, K, 2) is each vector's table (its cell's region).
 
     Room light mixed into a projected colour moves its chroma along the segment from the
-    free floor's chroma to the pure colour. A vector within ``free_radius`` of the free
-    chroma (a scalar or one radius per vector) is free; otherwise it takes the colour whose
-    segment is nearest, if nearer than ``tolerance``."""
+    free floor's chroma to the pure colour. A vector within ``free_radius`` (a scalar or one
+    radius per vector) of the free chroma, or of the segment from it to neutral white (the
+    free floor under whiter light than the projector's, or over-exposed: a calibrated
+    colour cast fades towards white, never towards a colour), is free; otherwise it takes
+    the colour whose segment is nearest, if nearer than ``tolerance``."""
     n, k = table_chroma.shape[:2]
     cf = table_chroma[:, free_index]  # (N, 2)
     rel = chroma - cf
     out = np.full(n, -1, dtype=np.intp)
-    free = np.linalg.norm(rel, axis=1) < free_radius
+    white = -cf  # neutral white relative to the free chroma
+    s = np.clip((rel * white).sum(axis=1) / np.maximum((white * white).sum(axis=1), 1e-12), 0, 1)
+    free = np.linalg.norm(rel - s[:, None] * white, axis=1) < free_radius
     others = np.array([i for i in range(k) if i != free_index], dtype=np.intp)
     if len(others):
         v = table_chroma[:, others] - cf[:, None]  # (N, K', 2)
