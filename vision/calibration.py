@@ -338,7 +338,8 @@ def colors_toml(cal: Calibration, mission: Mission, origin: str) -> str:
         f"# rhtl vision calibrate: {cal.frames} frames ({origin}) of {mission.source}, {now}",
         "# rgb: the projector colour; seen: the mean colour the camera saw; tolerance: the",
         "# hue/saturation (chroma) distance accepted around it; spread: the 99.5th percentile",
-        '# distance of the calibration pixels. Name this file in the mission: colors = "FILE".',
+        "# distance of the calibration pixels. Name this file at the top of the mission,",
+        '# before any [table]: colors = "FILE".',
         "[colors]",
     ]
     region0 = OUTSIDE if (OUTSIDE, FREE) in by else cal.colors.regions[0].name
