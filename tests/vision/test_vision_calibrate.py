@@ -121,7 +121,7 @@ def test_a_cast_of_15_percent_is_classified_after_calibration(tmp_path: Path) ->
 def test_a_colour_shown_in_one_region_only_is_carried_to_the_other_by_its_white_point() -> None:
     m = parse_mission(mission_text(), source="<m>")
     names = [n for n in m.color_table if n != "free"]
-    cal_layout = {c: l for c, l in layout(m, 0).items() if l != "unsafe" or c[0] < 5}
+    cal_layout = {c: lab for c, lab in layout(m, 0).items() if lab != "unsafe" or c[0] < 5}
     cal = ColorCalibrator(m, cal_layout)
     for fr in frames(m, cal_layout, lawnmower_cells(m)[:60], 8, seed=2):
         cal.add_frame(fr.image_bgr, m.camera_model(320, 240), fr.pos_enu_m, fr.quat_enu_flu_wxyz)
@@ -180,7 +180,7 @@ def test_calibrated_colours_in_the_mission_are_validated(tmp_path: Path) -> None
     with pytest.raises(MissionError, match="overlaps region 'east'"):
         parse_mission(mission_text() + REGION.replace("east", "west").replace("[5, 0]", "[4, 0]"))
     (tmp_path / "m.toml").write_text('colors = "nope.toml"\n' + PAPER_LIKE_MISSION_TOML)
-    with pytest.raises(MissionError, match="colors: .*nope.toml: no such file"):
+    with pytest.raises(MissionError, match=r"colors: .*nope.toml: no such file"):
         load_mission(tmp_path / "m.toml")
     # a partly calibrated table: fine for planning, refused for a camera
     m = parse_mission(
