@@ -110,3 +110,89 @@ def test_bad_input_is_one_line(args: list[str], status: int, needle: str) -> Non
     assert proc.returncode == status, proc.stderr
     assert needle in proc.stderr and "Traceback" not in proc.stderr
     assert len([ln for ln in proc.stderr.splitlines() if ln.startswith("rhtl camera:")]) == 1
+
+
+def test_a_video_file_is_published_at_its_own_frame_rate(tmp_path: Path) -> None:
+    """60 frames of a 30 fps file: 60 published over 2 s (not the couple that a file read
+    at disk speed leaves after the rate limit)."""
+    video = tmp_path / "floor.avi"
+    write_video(video, 60)
+    port = free_tcp_port()
+    session = open_session(listen=[f"tcp/127.0.0.1:{port}"])
+    got: list[CameraFrame] = []
+    sub = session.declare_subscriber(
+        keys.camera_frame(), lambda s: got.append(CameraFrame.from_bytes(s.payload.to_bytes()))
+    )
+    try:
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "rhtl.cli",
+                "camera",
+                "--source",
+                str(video),
+                "--intrinsics",
+                "40,40,31.5,23.5",
+                "--zenoh-connect",
+                f"tcp/127.0.0.1:{port}",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        sub.undeclare()
+        session.close()
+    assert proc.returncode == 0, proc.stderr
+    assert "published 60 frames in" in proc.stdout
+    wall = float(proc.stdout.split(" in ")[1].split(" s")[0])
+    assert 1.8 <= wall <= 4.0, proc.stdout
+    assert len(got) >= 50  # the first few may go out before the zenoh link is up
+    gaps = np.diff([f.t_s for f in got])
+    assert float(np.median(gaps)) == pytest.approx(1 / 30, abs=0.006)
+
+
+def test_a_calibration_file_gives_the_published_intrinsics(tmp_path: Path) -> None:
+    from rhtl.camera_model import CameraModel
+    from rhtl.messages import CameraIntrinsics
+    from vision.camera_publisher import CameraError, frame_message
+
+    model = CameraModel(
+        CameraIntrinsics(640, 480, 500.0, 502.0, 319.5, 239.5), (-0.2, 0.03, 0, 0, 0)
+    )
+    s = CameraSettings(source="x", intrinsics=model, size=(320, 240))
+    f = frame_message(np.zeros((480, 640, 3), np.uint8), 1.0, 0, s)
+    k = f.intrinsics
+    assert (k.width, k.height, k.fx, k.fy, k.cx, k.cy) == (320, 240, 250.0, 251.0, 159.5, 119.5)
+    with pytest.raises(CameraError, match="another aspect ratio"):
+        frame_message(np.zeros((720, 1280, 3), np.uint8), 1.0, 0, s)
+
+
+def test_gstreamer_pipelines_are_refused_without_gstreamer() -> None:
+    from vision.camera_publisher import CameraSourceError, check_source, gstreamer_available
+
+    assert gstreamer_available("  Video I/O:\n    GStreamer:                   YES (1.22.0)\n")
+    assert not gstreamer_available("  Video I/O:\n    GStreamer:                   NO\n")
+    with pytest.raises(CameraSourceError, match="built without GStreamer"):
+        check_source("videotestsrc ! appsink", "GStreamer: NO")
+    check_source("videotestsrc ! appsink", "    GStreamer:   YES (1.22.0)")
+    if gstreamer_available():
+        pytest.skip("this OpenCV has GStreamer: the refusal below does not apply")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rhtl.cli",
+            "camera",
+            "--source",
+            "videotestsrc ! appsink",
+            "--intrinsics",
+            "100,100,160,120",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert len(proc.stderr.splitlines()) == 1 and "without GStreamer" in proc.stderr
