@@ -1,6 +1,6 @@
 """``rhtl run MISSION.toml``: fly a whole mission end to end, recorded, summarised, plotted.
 
-``rhtl run MISSION.toml [--sitl | --autopilot URL --mocap natnet://HOST] [--duration-s T]
+``rhtl run MISSION.toml [--sitl | --autopilot URL --mocap MOCAP_URL] [--duration-s T]
 [--speed X] [--record DIR]``
 
 Design decisions:
@@ -39,7 +39,7 @@ from typing import Any
 from ground_station.cli_replay import planner_fingerprint
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
-from ground_station.run_args import RunArgs, UsageError, natnet_bridge_args, parse_args
+from ground_station.run_args import RunArgs, UsageError, parse_args
 from ground_station.run_stack import (
     Stack,
     make_flight,
@@ -65,7 +65,7 @@ from rhtl.processes import ProcessSupervisor, terminate_on_sigterm
 
 log = logging.getLogger(__name__)
 
-__all__ = ["UsageError", "fly", "main", "natnet_bridge_args", "parse_args"]
+__all__ = ["UsageError", "fly", "main", "parse_args"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_ABORTED, EXIT_INTERRUPTED = (
     0,

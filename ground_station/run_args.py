@@ -2,7 +2,9 @@
 
 Every inconsistency is refused here with one line naming the option and what was expected
 (exit status 2), before any process starts: ``--mocap`` without ``--autopilot``, a bad
-autopilot URL or ``natnet://`` URL, ``--speed`` on a real flight, a malformed zenoh locator.
+autopilot URL or motion-capture URL (:mod:`rhtl.mocap_urls`; a system whose extra is not
+installed is refused here, naming the ``pip install``), ``--speed`` on a real flight, a
+malformed zenoh locator.
 """
 
 from __future__ import annotations
@@ -62,7 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--mocap",
         metavar="SOURCE",
-        help="with --autopilot: natnet://HOST (start the Optitrack bridge) or zenoh (poses already published)",
+        help="with --autopilot: a motion-capture URL for `rhtl mocap-bridge` (natnet://HOST, "
+        "vicon://HOST?object=NAME, qualisys://..., optitrack://..., vrpn://...) or zenoh "
+        "(poses already published)",
     )
     ap.add_argument(
         "--duration-s",
@@ -174,12 +178,16 @@ def parse_args(argv: list[str]) -> RunArgs:
     if not sitl:
         if mocap is None:
             raise UsageError(
-                "--autopilot needs --mocap natnet://HOST (or --mocap zenoh if poses are already published)"
+                "--autopilot needs --mocap URL (natnet://HOST, vicon://HOST?object=NAME, ...; "
+                "or --mocap zenoh if poses are already published)"
             )
-        if mocap != "zenoh" and not (
-            mocap.startswith("natnet://") and len(mocap) > len("natnet://")
-        ):
-            raise UsageError(f"--mocap {mocap!r}: expected natnet://HOST or zenoh")
+        if mocap != "zenoh":
+            from rhtl.mocap_urls import MocapUrlError, parse_mocap_url, require_extra
+
+            try:
+                require_extra(parse_mocap_url(mocap))
+            except MocapUrlError as exc:
+                raise UsageError(str(exc)) from None
         from rhtl.links import LinkUrlError, parse_link_url
 
         try:
@@ -231,8 +239,6 @@ def parse_args(argv: list[str]) -> RunArgs:
         raise UsageError(
             "--zenoh-connect is for a real flight (--autopilot URL); the SITL's endpoints are chosen here"
         )
-    if mocap and mocap.startswith("natnet://"):
-        natnet_bridge_args(mocap)  # refuse a bad URL before anything starts
     if ns.frame_every < 0:
         raise UsageError(f"--frame-every {ns.frame_every}: expected an integer >= 0")
     record = ns.record or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -257,28 +263,3 @@ def parse_args(argv: list[str]) -> RunArgs:
         plot=not ns.no_plot,
         quiet=ns.quiet,
     )
-
-
-def natnet_bridge_args(url: str) -> list[str]:
-    """``rhtl mocap-bridge`` options from ``natnet://HOST[?rigid_body=N&local=IP&up_axis=y|z&unicast=1]``.
-    Raises :class:`UsageError` naming what is wrong."""
-    from urllib.parse import parse_qs, urlsplit
-
-    parts = urlsplit(url)
-    if parts.scheme != "natnet" or not parts.hostname:
-        raise UsageError(
-            f"--mocap {url!r}: expected natnet://HOST[?rigid_body=N&local=IP&up_axis=y|z&unicast=1]"
-        )
-    out = ["--server", parts.hostname]
-    allowed = {"rigid_body": "--rigid-body", "local": "--local", "up_axis": "--up-axis"}
-    for key, values in parse_qs(parts.query, keep_blank_values=True).items():
-        if key == "unicast":
-            if values[-1] in ("1", "true", "yes", ""):
-                out.append("--unicast")
-            continue
-        if key not in allowed:
-            raise UsageError(
-                f"--mocap {url!r}: unknown parameter {key!r} (expected rigid_body, local, up_axis, unicast)"
-            )
-        out += [allowed[key], values[-1]]
-    return out

@@ -6,7 +6,7 @@ Design decisions:
   (:mod:`rhtl.processes`) on free loopback ports chosen here. Zenoh peers do not
   route for each other, so every pair gets a direct link: the SITL listens, this process
   listens too and connects to the SITL, the vision process connects to both. On a real
-  flight this process listens on ``--zenoh-listen`` and the vision process and the Optitrack
+  flight this process listens on ``--zenoh-listen`` and the vision process and the motion-capture
   bridge connect to it (and to ``--zenoh-connect`` peers, e.g. the vehicle's camera).
 * One zenoh session, opened here and passed down. Camera frames and clock ticks are
   downsampled by zenoh on ingress (:func:`open_ground_session`). One clock: the SITL's
@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from ground_station.mission_runner import ObservationBuffer, PoseTracker
-from ground_station.run_args import RunArgs, natnet_bridge_args
+from ground_station.run_args import RunArgs
 from rhtl import keys
 from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
@@ -158,12 +158,12 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
     sensor_connect = [endpoint, *args.zenoh_connect] + (
         [vision_listen] if args.vision_process else []
     )
-    if not args.sitl and args.mocap and args.mocap.startswith("natnet://"):
+    if not args.sitl and args.mocap and args.mocap != "zenoh":
         sup.start(
             "mocap-bridge",
             rhtl_argv(
                 "mocap-bridge",
-                *natnet_bridge_args(args.mocap),
+                args.mocap,
                 *(a for ep in sensor_connect for a in ("--zenoh-connect", ep)),
             ),
         )

@@ -1,156 +1,102 @@
-"""``rhtl mocap-bridge``: an Optitrack NatNet stream → the same zenoh MocapPose the SITL sends.
-
-    rhtl mocap-bridge --server 192.168.1.10 --local 192.168.1.20 --rigid-body 1 \\
-        --zenoh-listen tcp/0.0.0.0:7447 [--unicast] [--up-axis y|z] [--vehicle quad]
+"""OptiTrack over NatNet (``natnet://``): the ``natnet`` package's client, in-process.
 
 Design decisions:
 
-* NatNet comes from the ``natnet`` package (optional dependency ``rhtl[natnet]``), imported
-  only when the bridge runs; without it the command says how to install it (exit 1).
-* Frames: Motive streams Y-up by default (x, y up, z); with ``--up-axis y`` a point maps to
-  ENU as ``(x, -z, y)``, with ``--up-axis z`` (Motive's Z-up streaming) as ``(x, y, z)``.
-  The rigid body's own axes are assumed to have been aligned with the world's when the
-  body was created in Motive with the vehicle facing +x, so the same axis map turns the
-  streamed orientation into ``quat_enu_flu_wxyz``. NatNet quaternions are (x, y, z, w);
-  ours are (w, x, y, z).
-* Time: ``t_s`` is UTC epoch seconds (:class:`rhtl.clock.EpochClock`) at reception, the
-  same base as ``rhtl camera``'s frames, so the vision process can interpolate poses to frame
-  times across processes and machines (synchronise them with NTP/PTP); the runner measures
-  staleness from arrival, so its own clock need not agree.
-* A body that Motive reports as not tracked is not published: the flight interface's
-  motion-capture watchdog must see the gap.
+* ``natnet`` (extra ``rhtl[natnet]``) is pure Python: its connect has a timeout and cannot
+  freeze the process, it supports unicast (keep-alives) and keeps untracked bodies with a
+  ``tracking_valid`` flag, which is why it serves OptiTrack better than libmotioncapture's
+  ``optitrack`` back-end (multicast only, untracked bodies vanish). Imported only here.
+* Frames: Motive's own axes (Y up by default); the bridge converts them
+  (:func:`rhtl.frames.mocap_pose_to_enu`). NatNet quaternions are (x, y, z, w); ours are
+  (w, x, y, z).
+* A body that Motive reports as not tracked gives no pose.
+* Time: reception in UTC epoch seconds (the bridge's clock).
 """
 
 from __future__ import annotations
 
-import argparse
-import logging
-import sys
-import threading
+import queue
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
-from rhtl.frames import matrix_to_quat, quat_to_matrix
+from mocap.backend import MocapConnectError, RawPose
+from rhtl.clock import Clock
+from rhtl.frames import mocap_pose_to_enu
 from rhtl.messages import MocapPose
-
-log = logging.getLogger(__name__)
-
-# Motive axes -> ENU, by up axis.
-AXES_TO_ENU = {
-    "y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
-    "z": np.eye(3),
-}
+from rhtl.mocap_urls import MocapUrl
 
 
 def natnet_to_pose(
     pos_m: Sequence[float], rot_xyzw: Sequence[float], t_s: float, seq: int, up_axis: str = "y"
 ) -> MocapPose:
     """A NatNet rigid-body position (m) and quaternion (x, y, z, w) as an ENU MocapPose."""
-    m = AXES_TO_ENU[up_axis]
-    p = m @ np.asarray(pos_m, dtype=float)
     x, y, z, w = (float(c) for c in rot_xyzw)
-    r = m @ quat_to_matrix((w, x, y, z)) @ m.T
-    q = matrix_to_quat(r)
-    return MocapPose(
-        t_s=t_s, pos_enu_m=(float(p[0]), float(p[1]), float(p[2])), quat_enu_flu_wxyz=q, seq=seq
-    )
+    pos, q = mocap_pose_to_enu(pos_m, (w, x, y, z), up_axis)
+    return MocapPose(t_s=t_s, pos_enu_m=pos, quat_enu_flu_wxyz=q, seq=seq)
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="rhtl mocap-bridge", description="Bridge Optitrack NatNet rigid-body poses to zenoh."
-    )
-    p.add_argument("--server", default="127.0.0.1", help="Motive (NatNet server) IP address")
-    p.add_argument(
-        "--local", default="127.0.0.1", help="this machine's IP address on the Motive network"
-    )
-    p.add_argument("--unicast", action="store_true", help="unicast instead of multicast")
-    p.add_argument(
-        "--rigid-body", type=int, default=1, help="streaming ID of the vehicle's rigid body"
-    )
-    p.add_argument("--up-axis", choices=("y", "z"), default="y", help="Motive's up axis")
-    p.add_argument("--vehicle", default="quad", help="vehicle name in the zenoh key")
-    p.add_argument(
-        "--zenoh-listen", action="append", default=[], help="zenoh endpoint to listen on"
-    )
-    p.add_argument(
-        "--zenoh-connect", action="append", default=[], help="zenoh endpoint to connect to"
-    )
-    return p
+class NatNetSource:
+    """The chosen rigid body of every NatNet frame, as :class:`mocap.backend.RawPose`."""
 
-
-class NatNetBridge:
-    """Publishes the chosen rigid body of every NatNet frame on zenoh."""
-
-    def __init__(
-        self, session: Any, clock: Any, rigid_body_id: int, vehicle: str, up_axis: str
-    ) -> None:
-        from rhtl import keys
-
+    def __init__(self, source: MocapUrl, clock: Clock, client: Any = None) -> None:
+        self.source = source
         self.clock = clock
-        self.rigid_body_id = rigid_body_id
-        self.up_axis = up_axis
-        self.published = 0
-        self._pub = session.declare_publisher(keys.mocap_pose(vehicle), express=True)
+        self.rigid_body_id = int(source.body)
+        self.description = f"NatNet {source.host} rigid body {source.body}"
+        self._queue: queue.Queue[RawPose] = queue.Queue(maxsize=1000)
+        self._client = client
 
     def on_frame(self, frame: Any) -> None:
+        """NatNet's data-frame callback (its receiving thread)."""
         for rb in frame.rigid_bodies:
             if rb.id_num != self.rigid_body_id:
                 continue
             if rb.tracking_valid is False:
                 return
-            pose = natnet_to_pose(
-                rb.pos, rb.rot, self.clock.now_s(), frame.prefix.frame_number, self.up_axis
+            x, y, z, w = (float(c) for c in rb.rot)
+            raw = RawPose(
+                t_s=self.clock.now_s(),
+                pos_m=(float(rb.pos[0]), float(rb.pos[1]), float(rb.pos[2])),
+                q_wxyz=(w, x, y, z),
+                seq=int(frame.prefix.frame_number),
             )
-            self._pub.put(pose.to_bytes())
-            self.published += 1
+            try:
+                self._queue.put_nowait(raw)
+            except queue.Full:  # nobody reads: keep the newest
+                self._queue.get_nowait()
+                self._queue.put_nowait(raw)
             return
 
-
-def main(argv: Sequence[str]) -> int:
-    args = _parser().parse_args(list(argv))
-    try:
+    def connect(self, timeout_s: float) -> None:
         import natnet
-    except ImportError:
-        print(
-            "rhtl mocap-bridge: the 'natnet' package is not installed (pip install 'rhtl[natnet]')",
-            file=sys.stderr,
-        )
-        return 1
-    from rhtl.clock import EpochClock
-    from rhtl.zenoh_config import open_session
 
-    try:
-        session = open_session(listen=args.zenoh_listen, connect=args.zenoh_connect)
-    except ValueError as exc:
-        print(f"rhtl mocap-bridge: {exc}", file=sys.stderr)
-        return 2
-    clock = EpochClock()
-    bridge = NatNetBridge(session, clock, args.rigid_body, args.vehicle, args.up_axis)
-    client = natnet.NatNetClient(
-        server_ip_address=args.server, local_ip_address=args.local, use_multicast=not args.unicast
-    )
-    client.on_data_frame_received_event.handlers.append(bridge.on_frame)
-    stop = threading.Event()
-    try:
-        with client:
-            print(
-                f"mocap-bridge: NatNet {args.server} rigid body {args.rigid_body} -> zenoh",
-                flush=True,
+        s = self.source
+        if self._client is None:
+            self._client = natnet.NatNetClient(
+                server_ip_address=s.host, local_ip_address=s.local, use_multicast=not s.unicast
             )
-            client.run_async()
-            while not stop.wait(1.0):
-                log.info("published %d poses", bridge.published)
-    except KeyboardInterrupt:
-        pass
-    except (OSError, natnet.NatNetError) as exc:
-        print(
-            f"rhtl mocap-bridge: NatNet server {args.server}: {type(exc).__name__}: {exc or 'no answer'}",
-            file=sys.stderr,
-        )
-        return 1
-    finally:
-        session.close()
-    return 0
+        self._client.on_data_frame_received_event.handlers.append(self.on_frame)
+        try:
+            self._client.connect(timeout=timeout_s)
+        except TimeoutError:
+            raise MocapConnectError(
+                f"NatNet server {s.host}: no answer within {timeout_s:g} s (is Motive running on "
+                f"{s.host} with streaming on, its command port 1510 reachable, and local={s.local} "
+                "this machine's address on that network?)"
+            ) from None
+        except (OSError, natnet.NatNetError) as exc:
+            raise MocapConnectError(
+                f"NatNet server {s.host}: {type(exc).__name__}: {exc or 'no reason given'} "
+                f"(local={s.local} must be an address of this machine)"
+            ) from None
+        self._client.run_async()
+
+    def next_pose(self, timeout_s: float) -> RawPose | None:
+        try:
+            return self._queue.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.shutdown()

@@ -29,7 +29,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "vision": ("vision.cli", "classify floor cells in camera frames (process or one image)"),
     "run": ("ground_station.cli_run", "fly a whole mission end to end (SITL or real autopilot)"),
     "replay": ("ground_station.cli_replay", "replay a recorded run through the planner"),
-    "mocap-bridge": ("mocap.natnet_bridge", "bridge an Optitrack NatNet stream to zenoh poses"),
+    "mocap-bridge": (
+        "mocap.cli",
+        "bridge motion capture (OptiTrack, Vicon, Qualisys, VRPN) to zenoh poses",
+    ),
     "camera": (
         "vision.camera_publisher",
         "publish a real downward camera (OpenCV source) on zenoh",

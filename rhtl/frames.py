@@ -29,6 +29,13 @@ R_NED_FROM_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 R_FRD_FROM_FLU = np.diag([1.0, -1.0, -1.0])
 # Camera optical frame -> FLU body.
 R_FLU_FROM_CAM = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+# A motion-capture system's world axes -> ENU, by its up axis: Z-up systems (Vicon, QTM,
+# Motive set to Z up) are ENU already; Y-up (Motive's default: x, y up, z = x cross y, i.e.
+# south when x is east) maps (x, y, z) to (x, -z, y).
+R_ENU_FROM_MOCAP = {
+    "z": np.eye(3),
+    "y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+}
 
 
 def enu_to_ned(v_enu: Sequence[float]) -> Vec3:
@@ -156,6 +163,19 @@ def quat_to_euler(q_wxyz: Sequence[float]) -> Vec3:
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return (roll, pitch, yaw)
+
+
+def mocap_pose_to_enu(
+    pos_m: Sequence[float], q_world_body_wxyz: Sequence[float], up_axis: str
+) -> tuple[Vec3, Quat]:
+    """A motion-capture pose (position in the system's world axes, attitude of the rigid
+    body in them) as (``pos_enu_m``, ``quat_enu_flu_wxyz``). The body's axes are taken to
+    be the world's when the body was defined with the vehicle level and facing +x, so the
+    same axis map ``M`` applies to both sides: ``R_enu_flu = M R M^T``."""
+    m = R_ENU_FROM_MOCAP[up_axis]
+    p = m @ np.asarray(pos_m, dtype=float)
+    r = m @ quat_to_matrix(q_world_body_wxyz) @ m.T
+    return (float(p[0]), float(p[1]), float(p[2])), matrix_to_quat(r)
 
 
 def quat_enu_flu_to_ned_frd(q_enu_flu_wxyz: Sequence[float]) -> Quat:

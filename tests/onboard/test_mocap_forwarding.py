@@ -1,5 +1,6 @@
 """Mocap forwarding (pure parts and a real zenoh session): velocity estimate, ENU→NED
-conversion of the vision estimate, event-driven rate limiting, the NatNet axis map."""
+conversion of the vision estimate, event-driven rate limiting. (The motion-capture bridges'
+axis maps are tested in tests/mocap.)"""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ import threading
 import numpy as np
 import pytest
 
-from mocap.natnet_bridge import NatNetBridge, natnet_to_pose
 from onboard.backend import VisionPose
 from onboard.mocap_forwarder import (
     MocapForwarder,
@@ -19,7 +19,7 @@ from onboard.mocap_forwarder import (
 )
 from rhtl import keys
 from rhtl.clock import ManualClock
-from rhtl.frames import quat_from_euler, quat_to_euler, quat_to_matrix
+from rhtl.frames import quat_from_euler, quat_to_euler
 from rhtl.messages import MocapPose
 from sitl.testing import free_tcp_port
 
@@ -96,66 +96,3 @@ def test_forwarder_rate_limits_real_zenoh_poses_to_40_hz() -> None:
     finally:
         b.close()
         a.close()
-
-
-@pytest.mark.parametrize("up", ["y", "z"])
-def test_natnet_axes_map_to_enu(up: str) -> None:
-    if up == "y":  # Motive Y-up: x, y(up), z -> ENU (x, -z, y)
-        pose = natnet_to_pose((1.0, 1.5, -2.0), (0.0, 0.0, 0.0, 1.0), 3.0, 5, "y")
-        assert pose.pos_enu_m == pytest.approx((1.0, 2.0, 1.5))
-        # a yaw about Motive's up axis (y) is a yaw about ENU up
-        s = math.sin(0.2)
-        c = math.cos(0.2)
-        pose = natnet_to_pose((0, 0, 0), (0.0, s, 0.0, c), 3.0, 5, "y")
-    else:
-        pose = natnet_to_pose(
-            (1.0, 2.0, 1.5), (0.0, 0.0, math.sin(0.2), math.cos(0.2)), 3.0, 5, "z"
-        )
-        assert pose.pos_enu_m == pytest.approx((1.0, 2.0, 1.5))
-    r = quat_to_matrix(pose.quat_enu_flu_wxyz)
-    assert r[2, 2] == pytest.approx(1.0)  # still level
-    assert abs(quat_to_euler(pose.quat_enu_flu_wxyz)[2]) == pytest.approx(0.4)
-
-
-class _Rb:
-    def __init__(self, id_num: int, valid: bool) -> None:
-        self.id_num, self.pos, self.rot, self.tracking_valid = (
-            id_num,
-            (0.0, 1.0, 0.0),
-            (0.0, 0.0, 0.0, 1.0),
-            valid,
-        )
-
-
-class _Frame:
-    def __init__(self, bodies, n: int) -> None:
-        self.rigid_bodies = bodies
-        self.prefix = type("P", (), {"frame_number": n})()
-
-
-def test_bridge_publishes_only_the_tracked_chosen_body() -> None:
-    class Session:
-        def __init__(self) -> None:
-            self.put: list[bytes] = []
-
-        def declare_publisher(self, key, express=False):
-            assert key == keys.mocap_pose("quad")
-            return type("Pub", (), {"put": lambda _s, b: self.put.append(b)})()
-
-    s = Session()
-    bridge = NatNetBridge(s, ManualClock(4.0), rigid_body_id=2, vehicle="quad", up_axis="y")
-    bridge.on_frame(_Frame([_Rb(1, True), _Rb(2, True)], 10))
-    bridge.on_frame(_Frame([_Rb(2, False)], 11))  # lost track: nothing published
-    assert len(s.put) == 1
-    pose = MocapPose.from_bytes(s.put[0])
-    assert pose.seq == 10 and pose.t_s == 4.0 and pose.pos_enu_m == pytest.approx((0.0, 0.0, 1.0))
-
-
-def test_bridge_without_natnet_says_how_to_install(monkeypatch, capsys) -> None:
-    import sys
-
-    from mocap import natnet_bridge
-
-    monkeypatch.setitem(sys.modules, "natnet", None)
-    assert natnet_bridge.main([]) == 1
-    assert "pip install 'rhtl[natnet]'" in capsys.readouterr().err

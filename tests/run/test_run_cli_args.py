@@ -37,8 +37,12 @@ def mission_file(tmp_path: Path) -> Path:
         (["--autopilot", "udpin://0.0.0.0:14540"], "--autopilot needs --mocap"),
         (["--autopilot", "udp:1.2.3.4", "--mocap", "zenoh"], "autopilot URL"),
         (
-            ["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "vicon://x"],
-            "expected natnet://HOST or zenoh",
+            ["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "optitrak://x"],
+            "expected natnet://HOST",
+        ),
+        (
+            ["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "natnet://10.0.0.2?fps=100"],
+            "unknown parameter 'fps'",
         ),
         (
             ["--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh", "--speed", "5"],
@@ -140,25 +144,6 @@ def test_camera_options_become_camera_publisher_options(mission_file: Path) -> N
         "320x240",
     )
     assert cli_run.parse_args([str(mission_file)]).camera == ()
-
-
-def test_natnet_url_becomes_bridge_options() -> None:
-    assert cli_run.natnet_bridge_args("natnet://192.168.1.10") == ["--server", "192.168.1.10"]
-    assert cli_run.natnet_bridge_args(
-        "natnet://10.0.0.2?rigid_body=3&up_axis=z&unicast=1&local=10.0.0.5"
-    ) == [
-        "--server",
-        "10.0.0.2",
-        "--rigid-body",
-        "3",
-        "--up-axis",
-        "z",
-        "--unicast",
-        "--local",
-        "10.0.0.5",
-    ]
-    with pytest.raises(cli_run.UsageError, match="unknown parameter 'fps'"):
-        cli_run.natnet_bridge_args("natnet://10.0.0.2?fps=100")
 
 
 def test_zenoh_connect_only_for_real_flights(mission_file: Path, capsys) -> None:
