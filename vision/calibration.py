@@ -207,22 +207,31 @@ class ColorCalibrator:
                         "the layout (--layout) and fly over it"
                     )
                 m = donors[0]
-                rgb, spread, n, views = measured[(m, name)]
+                rgb, spread, _, _ = measured[(m, name)]
                 carried = np.clip(rgb * free_rgb[r] / np.maximum(free_rgb[m], 1.0), 0.0, 255.0)
                 seen[(r, name)] = (carried, spread, 0, 0, region_names[m])
         fits: list[LabelFit] = []
         by_region: dict[int, dict[str, Appearance]] = {}
         for r in sorted({r for r, _ in seen}):
-            rgb = {n: seen[(r, n)][0] for n in names}
-            spread = {n: seen[(r, n)][1] for n in names}
-            tol = _tolerances(names, rgb, spread, self._where(region_names[r]))
+            rgb_by = {label: seen[(r, label)][0] for label in names}
+            spread_by = {label: seen[(r, label)][1] for label in names}
+            tol = _tolerances(names, rgb_by, spread_by, self._where(region_names[r]))
             by_region[r] = {}
-            for n in names:
-                srgb = _rgb8(rgb[n])
-                by_region[r][n] = Appearance(seen_rgb=srgb, tolerance=tol[n])
-                _, _, count, views, donor = seen[(r, n)]
+            for label in names:
+                srgb = _rgb8(rgb_by[label])
+                by_region[r][label] = Appearance(seen_rgb=srgb, tolerance=tol[label])
+                _, _, count, n_views, donor = seen[(r, label)]
                 fits.append(
-                    LabelFit(n, region_names[r], srgb, spread[n], tol[n], count, views, donor)
+                    LabelFit(
+                        label,
+                        region_names[r],
+                        srgb,
+                        spread_by[label],
+                        tol[label],
+                        count,
+                        n_views,
+                        donor,
+                    )
                 )
         outside = tuple(by_region.get(0, {}).items())
         regions = tuple(

@@ -5,6 +5,7 @@ NatNet, and missing extras refused before anything starts."""
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import math
 import subprocess
 import sys
@@ -342,7 +343,7 @@ def test_the_mock_system_end_to_end_over_zenoh(up: str) -> None:
     assert abs(p.t_s - time.time()) < 30  # UTC epoch seconds, as rhtl camera stamps frames
     gaps = np.diff([g.t_s for g in got])
     assert float(np.median(gaps)) == pytest.approx(0.01, abs=0.004)  # 100 Hz
-    assert all(b.seq > a.seq for a, b in zip(got, got[1:], strict=False))
+    assert all(b.seq > a.seq for a, b in itertools.pairwise(got))
 
 
 @needs_mc
