@@ -1,6 +1,8 @@
 """Vision benchmark: renderer and classifier speed, accuracy over a full mission's frames
-(default and harder camera settings), and frame-to-observation latency over zenoh with
-``rhtl vision`` running as its own process. Prints one JSON document.
+(default and harder camera settings), a projector colour cast before and after
+``rhtl vision calibrate``'s fit (hidden frames: another layout and other poses), a lens with
+distortion, and frame-to-observation latency over zenoh with ``rhtl vision`` running as its
+own process. Prints one JSON document.
 
     python benchmarks/bench_vision.py [--quick]
 
@@ -57,10 +59,15 @@ def accuracy_run(
     pose_noise_m: float = 0.0,
     pose_noise_rad: float = 0.0,
     seed: int = 0,
+    classify_with: Mission | None = None,
+    layout: dict | None = None,
 ) -> dict:
+    """``classify_with``: the mission whose colours and camera vision uses (default the
+    rendered one); ``layout``: a fixed floor instead of the mission's own."""
     floor = Floor(mission)
     renderer = FloorRenderer(mission, config, seed=seed)
-    clf = CellClassifier(mission.grid, ColorTable.from_mission(mission))
+    vm = classify_with or mission
+    clf = CellClassifier(vm.grid, ColorTable.from_mission(vm), mount=vm.camera.mount)
     rng = np.random.default_rng(seed)
     n = correct = unknown = avoid_free = frames = 0
     confusions: dict[str, int] = {}
@@ -71,7 +78,7 @@ def accuracy_run(
     max_tilt = 0.0
     for s in cell_flight(mission, cells, tilt_gain=tilt_gain):
         floor.update(s.t_s, s.pos_enu_m)
-        truth = floor.labels()
+        truth = floor.labels() if layout is None else layout
         t0, c0 = time.perf_counter(), time.thread_time()
         img = renderer.render(truth, s.pos_enu_m, s.quat_enu_flu_wxyz, rng)
         render_s.append(time.perf_counter() - t0)
@@ -86,7 +93,7 @@ def accuracy_run(
             dq = quat_from_euler(*rng.normal(0, pose_noise_rad, 3))
             q = quat_multiply(q, dq)
         t0, c0 = time.perf_counter(), time.thread_time()
-        obs = clf.classify(img, renderer.intrinsics, pos, q)
+        obs = clf.classify(img, renderer.model, pos, q)
         classify_s.append(time.perf_counter() - t0)
         classify_cpu_s.append(time.thread_time() - c0)
         frames += 1
@@ -114,6 +121,60 @@ def accuracy_run(
         "render_cpu_ms": pct(render_cpu_s),
         "classify_cpu_ms": pct(classify_cpu_s),
     }
+
+
+CAST = 0.15  # projector white points of HSV saturation 0.15: warm west, cool east
+PROJECTORS = CameraConfig(
+    white_point_rgb=(1.0, 1.0 - CAST / 2, 1.0 - CAST),
+    projector_regions=(((5, 0), (9, 11), (1.0 - CAST, 1.0 - CAST / 2, 1.0)),),
+)
+REGION = '[colors]\n[[colors.region]]\nname = "east"\ncells = [[5, 0], [9, 11]]\n'
+LENS = """
+[camera]
+intrinsics = { width = 640, height = 480, fx = 300.0, fy = 301.5, cx = 322.0, cy = 236.0 }
+distortion = [-0.20, 0.03, 0.001, -0.0008, 0.0]
+offset_flu_m = [0.08, -0.03, -0.05]
+rotation_flu_rpy_deg = [2.0, -4.0, 3.0]
+"""
+
+
+def pattern(mission: Mission, shift: int) -> dict:
+    names = [n for n in mission.color_table if n != "free"]
+    return {
+        c: names[(c[0] + 2 * c[1] + shift) % len(names)]
+        for c in mission.grid.cells()
+        if (c[0] + c[1] + shift) % 3 == 0
+    }
+
+
+def colour_cast(quick: bool) -> dict:
+    """A 15 % cast: nominal colours, then a table calibrated on layout A (every 8th frame of
+    the first 60 cells), both judged on layout B over the rest of the mission."""
+    import dataclasses
+
+    from vision.calibration import ColorCalibrator
+
+    mission = paper_like_mission(REGION)
+    cells = lawnmower_cells(mission)
+    calib, hidden = pattern(mission, 0), pattern(mission, 1)
+    r = FloorRenderer(mission, PROJECTORS, seed=1)
+    rng = np.random.default_rng(2)
+    cal = ColorCalibrator(mission, calib)
+    t0 = time.perf_counter()
+    for s in list(cell_flight(mission, cells[:60]))[::8]:
+        img = r.render(calib, s.pos_enu_m, s.quat_enu_flu_wxyz, rng)
+        cal.add_frame(img, r.model, s.pos_enu_m, s.quat_enu_flu_wxyz)
+    fit = cal.fit()
+    fit_s = time.perf_counter() - t0
+    calibrated = dataclasses.replace(mission, colors=fit.colors)
+    part = cells[50 : 80 if quick else None]
+    out = {"calibration_frames": fit.frames, "calibration_s": round(fit_s, 2)}
+    for name, vm in [("nominal", mission), ("calibrated", calibrated)]:
+        res = accuracy_run(mission, PROJECTORS, part, seed=7, classify_with=vm, layout=hidden)
+        for key in ("render_ms", "render_cpu_ms"):
+            del res[key]
+        out[name] = res
+    return out
 
 
 def zenoh_latency(mission: Mission, frames: int) -> dict:
@@ -249,6 +310,9 @@ def main() -> int:
         for key in ("render_ms", "classify_ms", "render_cpu_ms", "classify_cpu_ms"):
             del r[key]
         result["harder"][name] = r
+    result["colour_cast_15pc"] = colour_cast(a.quick)
+    lens = paper_like_mission(LENS)
+    result["distorted_lens_offset_tilted_mount"] = accuracy_run(lens, default, part, seed=5)
     result["zenoh_process"] = zenoh_latency(mission, 300 if a.quick else 900)
     result["load_avg_1m_at_end"] = os.getloadavg()[0]  # the machine is shared: context
     print(json.dumps(result, indent=1))
