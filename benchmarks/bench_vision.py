@@ -39,7 +39,13 @@ from sitl.camera import CameraConfig, FloorRenderer
 from sitl.floor import Floor
 from vision.classifier import CellClassifier
 from vision.color_table import ColorTable
-from vision.testing import PAPER_LIKE_MISSION_TOML, cell_flight, lawnmower_cells, paper_like_mission
+from vision.testing import (
+    DISTORTED_CAMERA_TOML,
+    PAPER_LIKE_MISSION_TOML,
+    cell_flight,
+    lawnmower_cells,
+    paper_like_mission,
+)
 
 
 def pct(xs: list[float]) -> dict[str, float]:
@@ -129,13 +135,6 @@ PROJECTORS = CameraConfig(
     projector_regions=(((5, 0), (9, 11), (1.0 - CAST, 1.0 - CAST / 2, 1.0)),),
 )
 REGION = '[colors]\n[[colors.region]]\nname = "east"\ncells = [[5, 0], [9, 11]]\n'
-LENS = """
-[camera]
-intrinsics = { width = 640, height = 480, fx = 300.0, fy = 301.5, cx = 322.0, cy = 236.0 }
-distortion = [-0.20, 0.03, 0.001, -0.0008, 0.0]
-offset_flu_m = [0.08, -0.03, -0.05]
-rotation_flu_rpy_deg = [2.0, -4.0, 3.0]
-"""
 
 
 def pattern(mission: Mission, shift: int) -> dict:
@@ -311,7 +310,7 @@ def main() -> int:
             del r[key]
         result["harder"][name] = r
     result["colour_cast_15pc"] = colour_cast(a.quick)
-    lens = paper_like_mission(LENS)
+    lens = paper_like_mission(DISTORTED_CAMERA_TOML)
     result["distorted_lens_offset_tilted_mount"] = accuracy_run(lens, default, part, seed=5)
     result["zenoh_process"] = zenoh_latency(mission, 300 if a.quick else 900)
     result["load_avg_1m_at_end"] = os.getloadavg()[0]  # the machine is shared: context

@@ -44,6 +44,17 @@ appear = { at_s = 30.0 }
 """
 
 
+# A wide lens with barrel distortion, mounted off-centre and a little turned: appended to
+# the test mission, the SITL renders it and vision must classify through it.
+DISTORTED_CAMERA_TOML = """
+[camera]
+intrinsics = { width = 640, height = 480, fx = 300.0, fy = 301.5, cx = 322.0, cy = 236.0 }
+distortion = [-0.20, 0.03, 0.001, -0.0008, 0.0]
+offset_flu_m = [0.08, -0.03, -0.05]
+rotation_flu_rpy_deg = [2.0, -4.0, 3.0]
+"""
+
+
 def paper_like_mission(extra: str = "") -> Mission:
     """The test mission, optionally with more TOML appended (e.g. a [colors] table)."""
     return parse_mission(PAPER_LIKE_MISSION_TOML + extra, source="<vision-test>")

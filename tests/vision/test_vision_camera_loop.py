@@ -13,15 +13,9 @@ from rhtl.mission import Mission
 from sitl.camera import CameraConfig, FloorRenderer
 from vision.classifier import CellClassifier
 from vision.color_table import ColorTable
-from vision.testing import paper_like_mission
+from vision.testing import DISTORTED_CAMERA_TOML, paper_like_mission
 
-CAMERA = """
-[camera]
-intrinsics = { width = 640, height = 480, fx = 300.0, fy = 301.5, cx = 322.0, cy = 236.0 }
-distortion = [-0.20, 0.03, 0.001, -0.0008, 0.0]
-offset_flu_m = [0.08, -0.03, -0.05]
-rotation_flu_rpy_deg = [2.0, -4.0, 3.0]
-"""
+CAMERA = DISTORTED_CAMERA_TOML
 CLEAN = CameraConfig(
     noise_std=0.0, blur_sigma_px=0.0, brightness_var=0.0, illumination_gradient=0.0
 )
