@@ -9,8 +9,9 @@ the body's front) over the floor plane z = 0 of the ENU frame. The floor is a te
 grid). For a pinhole a frame is ``cv2.warpPerspective`` of that texture with the
 floor→image homography ``K [r1 r2 t]`` of the true pose, tilt included; with distortion
 every pixel's ray is undistorted once with OpenCV's own iterative ``undistortPoints`` (not
-vision's code, so the loop checks one implementation against another) and a frame is
-``cv2.remap`` of the texture through the floor homography of those rays. Pixel centres are
+vision's code, so the loop checks one implementation against another); a frame is then a
+pinhole ``cv2.warpPerspective`` onto a canvas covering those rays, remapped through them
+(``cv2.remap``, a fixed map). Pixel centres are
 at integer coordinates.
 
 Projectors: every cell is lit by a projector whose white point is ``white_point_rgb``
@@ -151,6 +152,7 @@ class FloorRenderer:
         self._rays: np.ndarray | None = None
         if not self.model.is_pinhole:
             self._rays = self._undistorted_rays()
+            self._virtual_pinhole()
         w, h = self.config.width, self.config.height
         self._xn = np.linspace(-1.0, 1.0, w, dtype=np.float32)[None, :]
         self._yn = np.linspace(-1.0, 1.0, h, dtype=np.float32)[:, None]
@@ -268,28 +270,55 @@ class FloorRenderer:
         return np.vstack([xy.T, np.ones(len(xy))])
 
     # ------------------------------------------------------------------ render
+    def _virtual_pinhole(self) -> None:
+        """A pinhole canvas (same focal length) covering every pixel's undistorted ray, and
+        the fixed map from image pixels into it: a distorted frame is a pinhole render of
+        the canvas (``cv2.warpPerspective``) remapped once (``cv2.remap``)."""
+        assert self._rays is not None
+        k = self.model.intrinsics
+        x, y = self._rays[0], self._rays[1]
+        cx = -k.fx * float(x.min()) + 1.0
+        cy = -k.fy * float(y.min()) + 1.0
+        size = (
+            math.ceil(k.fx * float(x.max()) + cx) + 2,
+            math.ceil(k.fy * float(y.max()) + cy) + 2,
+        )
+        self._k_virtual = np.array([[k.fx, 0.0, cx], [0.0, k.fy, cy], [0.0, 0.0, 1.0]])
+        self._virtual_size = size
+        h, w = self.config.height, self.config.width
+        self._map_x = (k.fx * x + cx).astype(np.float32).reshape(h, w)
+        self._map_y = (k.fy * y + cy).astype(np.float32).reshape(h, w)
+        self._border_rays = self._rays.reshape(3, h, w)[:, [0, 0, -1, -1], [0, -1, 0, -1]]
+
     def _render_distorted(
         self, pos: np.ndarray, quat_enu_flu_wxyz: Sequence[float], r_enu_cam: np.ndarray
     ) -> np.ndarray:
         assert self._rays is not None
-        w, h = self.config.width, self.config.height
-        tex_from_ray = np.linalg.inv(self._floor_from_tex) @ np.linalg.inv(
-            self.normalized_from_floor(pos, quat_enu_flu_wxyz)
+        h, w = self.config.height, self.config.width
+        m = (
+            self._k_virtual
+            @ self.normalized_from_floor(pos, quat_enu_flu_wxyz)
+            @ self._floor_from_tex
         )
-        t = tex_from_ray @ self._rays
-        hits = (r_enu_cam[2] @ self._rays) < -1e-9  # rays that reach the floor
-        z = np.where(hits, t[2], 1.0)
-        map_x = np.where(hits, t[0] / z, -1.0).astype(np.float32).reshape(h, w)
-        map_y = np.where(hits, t[1] / z, -1.0).astype(np.float32).reshape(h, w)
-        img: np.ndarray = cv2.remap(
+        canvas = cv2.warpPerspective(
             self._texture,
-            map_x,
-            map_y,
+            m,
+            self._virtual_size,
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=BACKGROUND_BGR,
+        )
+        img: np.ndarray = cv2.remap(
+            canvas,
+            self._map_x,
+            self._map_y,
             interpolation=cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=BACKGROUND_BGR,
         )
-        img[~hits.reshape(h, w)] = SKY_BGR
+        if float((r_enu_cam[2] @ self._border_rays).max()) >= 0.0:  # the horizon may show
+            sky = (r_enu_cam[2] @ self._rays).reshape(h, w) >= -1e-9
+            img[sky] = SKY_BGR
         return img
 
     def render(
