@@ -103,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--camera",
         metavar="SOURCE",
         help="with --autopilot: start `rhtl camera` on this OpenCV source (device index, /dev/videoN, "
-        "URL, pipeline) here; without it the frames come from a camera publisher elsewhere",
+        "video file, URL; a GStreamer pipeline only with an OpenCV built with GStreamer) here; "
+        "without it the frames come from a camera publisher elsewhere",
     )
     ap.add_argument(
         "--camera-intrinsics",
@@ -212,9 +213,10 @@ def parse_args(argv: list[str]) -> RunArgs:
             raise UsageError(
                 "--camera needs --camera-intrinsics FX,FY,CX,CY (pixels of the published image)"
             )
-        from vision.camera_publisher import parse_intrinsics, parse_size
+        from vision.camera_publisher import check_source, parse_intrinsics, parse_size
 
         try:
+            check_source(ns.camera)  # a GStreamer pipeline without GStreamer: refused here
             parse_intrinsics(ns.camera_intrinsics)
             if ns.camera_size:
                 parse_size(ns.camera_size)
@@ -223,6 +225,7 @@ def parse_args(argv: list[str]) -> RunArgs:
                 str(exc)
                 .replace("--intrinsics", "--camera-intrinsics")
                 .replace("--size", "--camera-size")
+                .replace("--source", "--camera")
             ) from None
         camera = (
             "--source",

@@ -196,3 +196,28 @@ def test_gstreamer_pipelines_are_refused_without_gstreamer() -> None:
     )
     assert proc.returncode == 2
     assert len(proc.stderr.splitlines()) == 1 and "without GStreamer" in proc.stderr
+
+
+def test_rhtl_run_refuses_a_pipeline_without_gstreamer_at_the_door(tmp_path: Path) -> None:
+    from vision.camera_publisher import gstreamer_available
+
+    if gstreamer_available():
+        pytest.skip("this OpenCV has GStreamer")
+    from ground_station.run_args import UsageError, parse_args
+
+    mission = tmp_path / "m.toml"
+    mission.write_text("")
+    with pytest.raises(UsageError, match="--camera 'v4l2src ! appsink' is a GStreamer pipeline"):
+        parse_args(
+            [
+                str(mission),
+                "--autopilot",
+                "udpin://127.0.0.1:14540",
+                "--mocap",
+                "zenoh",
+                "--camera",
+                "v4l2src ! appsink",
+                "--camera-intrinsics",
+                "100,100,160,120",
+            ]
+        )
