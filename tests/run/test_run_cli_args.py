@@ -3,6 +3,7 @@ anything starts."""
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -107,15 +108,18 @@ def test_defaults(mission_file: Path) -> None:
     args = cli_run.parse_args([str(mission_file)])
     assert args.sitl and args.speed == "1" and args.duration_s == 150.0
     assert args.record.parent == Path("runs")
-    real = cli_run.parse_args(
-        [
-            str(mission_file),
-            "--autopilot",
-            "udpin://0.0.0.0:14540",
-            "--mocap",
-            "natnet://192.168.1.10",
-        ]
-    )
+    argv = [
+        str(mission_file),
+        "--autopilot",
+        "udpin://0.0.0.0:14540",
+        "--mocap",
+        "natnet://192.168.1.10",
+    ]
+    if importlib.util.find_spec("natnet") is None:  # a missing extra is refused at the door
+        with pytest.raises(cli_run.UsageError, match=r"pip install 'rhtl\[natnet\]'"):
+            cli_run.parse_args(argv)
+        return
+    real = cli_run.parse_args(argv)
     assert not real.sitl and real.mocap == "natnet://192.168.1.10"
 
 
