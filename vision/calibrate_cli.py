@@ -39,6 +39,7 @@ import numpy as np
 from rhtl import keys
 from rhtl.colors import hex_rgb
 from rhtl.grid import Cell
+from rhtl.messages import CameraFrame
 from rhtl.mission import Mission, MissionError, load_mission, require_camera
 from rhtl.mission_fields import FieldReader
 
@@ -47,6 +48,8 @@ log = logging.getLogger(__name__)
 POSES_CSV = "poses.csv"
 LAYOUT_TOML = "layout.toml"
 HEADER = ["image", "x", "y", "z", "qw", "qx", "qy", "qz"]
+MAX_POSE_WAIT_S = 1.0  # a frame waits this long (capture time) for a pose after its exposure
+MAX_WAITING = 300
 
 
 class UsageError(ValueError):
@@ -161,16 +164,18 @@ def save_frames(directory: Path, frames: list[PosedFrame], layout: dict[Cell, st
         for i, fr in enumerate(frames):
             name = f"frame_{i:05d}.png"
             cv2.imwrite(str(directory / name), fr.image_bgr)
-            w.writerow([name, *(f"{v:.6f}" for v in (*fr.pos_enu_m, *fr.quat_enu_flu_wxyz))])
+            w.writerow([name, *(repr(float(v)) for v in (*fr.pos_enu_m, *fr.quat_enu_flu_wxyz))])
     write_layout(directory / LAYOUT_TOML, layout)
 
 
 def capture_frames(
     session: Any, mission: Mission, vehicle: str, count: int, timeout_s: float
 ) -> list[tuple[PosedFrame, Any]]:
-    """``count`` camera frames with the pose at their exposure (interpolated as the vision
-    process does), from zenoh; each with the frame's camera model."""
-    from rhtl.messages import CameraFrame, MessageError, MocapPose
+    """``count`` camera frames with the pose at their exposure, from zenoh; each with the
+    frame's camera model. Unlike the vision process, which extrapolates a little to keep
+    latency down, a frame waits for a capture after its exposure: the pose is always
+    interpolated between two captures."""
+    from rhtl.messages import MessageError, MocapPose
     from vision.pose_buffer import PoseBuffer
 
     poses = PoseBuffer()
@@ -201,16 +206,28 @@ def capture_frames(
         session.declare_subscriber(keys.camera_frame(vehicle), on_frame),
     ]
     out: list[tuple[PosedFrame, Any]] = []
+    waiting: list[CameraFrame] = []  # frames whose exposure no capture has passed yet
     deadline = time.monotonic() + timeout_s
     try:
         while len(out) < count:
             with cond:
-                cond.wait_for(lambda: frames, timeout=max(0.0, deadline - time.monotonic()))
-                pending, frames[:] = list(frames), []
-            for frame in pending:
+                cond.wait_for(
+                    lambda: frames, timeout=min(0.2, max(0.0, deadline - time.monotonic()))
+                )
+                waiting += frames
+                frames.clear()
+            latest = poses.latest()
+            still: list[CameraFrame] = []
+            for frame in waiting:
+                if latest is None or latest.t_s < frame.t_s:
+                    # calibration has time: wait for a capture after the exposure, so the pose
+                    # is interpolated, never extrapolated (frames can overtake their poses)
+                    if latest is None or frame.t_s - latest.t_s < MAX_POSE_WAIT_S:
+                        still.append(frame)
+                    continue
                 pose = poses.pose_at(frame.t_s)
                 if pose is None or pose.pos_enu_m[2] <= 0.05:
-                    continue  # no pose at exposure, or the camera on the floor
+                    continue  # no pose at exposure (a gap), or the camera on the floor
                 posed = PosedFrame(
                     np.array(frame.image_bgr),
                     pose.pos_enu_m,
@@ -218,6 +235,7 @@ def capture_frames(
                     f"seq {frame.seq}",
                 )
                 out.append((posed, mission.camera_model_for(frame.intrinsics)))
+            waiting = still[-MAX_WAITING:]
             if time.monotonic() > deadline and len(out) < count:
                 raise TimeoutError(
                     f"{len(out)} of {count} frames with a pose in {timeout_s:g} s ({stats['frames']} "
