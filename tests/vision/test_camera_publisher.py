@@ -21,6 +21,15 @@ from rhtl.zenoh_config import open_session
 from vision.camera_publisher import CameraSettings, open_capture, publish_frames
 
 
+def rhtl_camera(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "rhtl.cli", "camera", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
 def write_video(path: Path, n: int, size: tuple[int, int] = (64, 48)) -> list[np.ndarray]:
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, size)
     assert writer.isOpened()
@@ -101,12 +110,7 @@ def test_frames_are_published_with_intrinsics_resized_and_epoch_stamped(tmp_path
     ],
 )
 def test_bad_input_is_one_line(args: list[str], status: int, needle: str) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "rhtl.cli", "camera", *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    proc = rhtl_camera(*args)
     assert proc.returncode == status, proc.stderr
     assert needle in proc.stderr and "Traceback" not in proc.stderr
     assert len([ln for ln in proc.stderr.splitlines() if ln.startswith("rhtl camera:")]) == 1
@@ -124,22 +128,13 @@ def test_a_video_file_is_published_at_its_own_frame_rate(tmp_path: Path) -> None
         keys.camera_frame(), lambda s: got.append(CameraFrame.from_bytes(s.payload.to_bytes()))
     )
     try:
-        proc = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "rhtl.cli",
-                "camera",
-                "--source",
-                str(video),
-                "--intrinsics",
-                "40,40,31.5,23.5",
-                "--zenoh-connect",
-                f"tcp/127.0.0.1:{port}",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=60,
+        proc = rhtl_camera(
+            "--source",
+            str(video),
+            "--intrinsics",
+            "40,40,31.5,23.5",
+            "--zenoh-connect",
+            f"tcp/127.0.0.1:{port}",
         )
     finally:
         sub.undeclare()
@@ -179,20 +174,11 @@ def test_gstreamer_pipelines_are_refused_without_gstreamer() -> None:
     check_source("videotestsrc ! appsink", "    GStreamer:   YES (1.22.0)")
     if gstreamer_available():
         pytest.skip("this OpenCV has GStreamer: the refusal below does not apply")
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "rhtl.cli",
-            "camera",
-            "--source",
-            "videotestsrc ! appsink",
-            "--intrinsics",
-            "100,100,160,120",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
+    proc = rhtl_camera(
+        "--source",
+        "videotestsrc ! appsink",
+        "--intrinsics",
+        "100,100,160,120",
     )
     assert proc.returncode == 2
     assert len(proc.stderr.splitlines()) == 1 and "without GStreamer" in proc.stderr
