@@ -148,6 +148,7 @@ class FloorRenderer:
         self._k = self.model.camera_matrix
         self._k_inv = np.linalg.inv(self._k)
         self._rgb = mission.color_table
+        self._projected: dict[tuple[Cell, str], tuple[int, int, int]] = {}
         self._build_texture()
         self._rays: np.ndarray | None = None
         if not self.model.is_pinhole:
@@ -205,6 +206,13 @@ class FloorRenderer:
 
     def _projected_bgr(self, cell: Cell, name: str) -> tuple[int, int, int]:
         """The colour a projector puts on ``cell`` for label ``name`` (its white point)."""
+        key = (cell, name)
+        bgr = self._projected.get(key)
+        if bgr is None:
+            bgr = self._projected[key] = self._project(cell, name)
+        return bgr
+
+    def _project(self, cell: Cell, name: str) -> tuple[int, int, int]:
         rgb = self._rgb.get(name)
         if rgb is None:
             raise ValueError(
