@@ -1,6 +1,6 @@
 """``rhtl run MISSION.toml``: fly a whole mission end to end, recorded, summarised, plotted.
 
-``rhtl run MISSION.toml [--sitl | --autopilot URL --mocap natnet://HOST] [--duration-s T]
+``rhtl run MISSION.toml [--sitl | --autopilot URL --mocap MOCAP_URL] [--duration-s T]
 [--speed X] [--record DIR]``
 
 Design decisions:
@@ -39,7 +39,7 @@ from typing import Any
 from ground_station.cli_replay import planner_fingerprint
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
-from ground_station.run_args import RunArgs, UsageError, natnet_bridge_args, parse_args
+from ground_station.run_args import RunArgs, UsageError, parse_args
 from ground_station.run_stack import (
     Stack,
     make_flight,
@@ -54,12 +54,18 @@ from ground_station.run_summary import (
     build_summary,
 )
 from rhtl import keys
-from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
+from rhtl.mission import (
+    Mission,
+    MissionError,
+    load_mission,
+    require_camera,
+    require_flight_triggers,
+)
 from rhtl.processes import ProcessSupervisor, terminate_on_sigterm
 
 log = logging.getLogger(__name__)
 
-__all__ = ["UsageError", "fly", "main", "natnet_bridge_args", "parse_args"]
+__all__ = ["UsageError", "fly", "main", "parse_args"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_ABORTED, EXIT_INTERRUPTED = (
     0,
@@ -83,6 +89,7 @@ def main(argv: list[str]) -> int:
     try:
         mission = load_mission(args.mission_path)
         require_flight_triggers(mission)
+        require_camera(mission)  # the SITL renders and vision classifies: colours must separate
     except MissionError as exc:
         print(f"rhtl run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

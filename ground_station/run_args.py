@@ -2,7 +2,9 @@
 
 Every inconsistency is refused here with one line naming the option and what was expected
 (exit status 2), before any process starts: ``--mocap`` without ``--autopilot``, a bad
-autopilot URL or ``natnet://`` URL, ``--speed`` on a real flight, a malformed zenoh locator.
+autopilot URL or motion-capture URL (:mod:`rhtl.mocap_urls`; a system whose extra is not
+installed is refused here, naming the ``pip install``), ``--speed`` on a real flight, a
+malformed zenoh locator.
 """
 
 from __future__ import annotations
@@ -62,7 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--mocap",
         metavar="SOURCE",
-        help="with --autopilot: natnet://HOST (start the Optitrack bridge) or zenoh (poses already published)",
+        help="with --autopilot: a motion-capture URL for `rhtl mocap-bridge` (natnet://HOST, "
+        "vicon://HOST?object=NAME, qualisys://..., optitrack://..., vrpn://...) or zenoh "
+        "(poses already published)",
     )
     ap.add_argument(
         "--duration-s",
@@ -99,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--camera",
         metavar="SOURCE",
         help="with --autopilot: start `rhtl camera` on this OpenCV source (device index, /dev/videoN, "
-        "URL, pipeline) here; without it the frames come from a camera publisher elsewhere",
+        "video file, URL; a GStreamer pipeline only with an OpenCV built with GStreamer) here; "
+        "without it the frames come from a camera publisher elsewhere",
     )
     ap.add_argument(
         "--camera-intrinsics",
@@ -174,12 +179,16 @@ def parse_args(argv: list[str]) -> RunArgs:
     if not sitl:
         if mocap is None:
             raise UsageError(
-                "--autopilot needs --mocap natnet://HOST (or --mocap zenoh if poses are already published)"
+                "--autopilot needs --mocap URL (natnet://HOST, vicon://HOST?object=NAME, ...; "
+                "or --mocap zenoh if poses are already published)"
             )
-        if mocap != "zenoh" and not (
-            mocap.startswith("natnet://") and len(mocap) > len("natnet://")
-        ):
-            raise UsageError(f"--mocap {mocap!r}: expected natnet://HOST or zenoh")
+        if mocap != "zenoh":
+            from rhtl.mocap_urls import MocapUrlError, parse_mocap_url, require_extra
+
+            try:
+                require_extra(parse_mocap_url(mocap))
+            except MocapUrlError as exc:
+                raise UsageError(str(exc)) from None
         from rhtl.links import LinkUrlError, parse_link_url
 
         try:
@@ -204,9 +213,10 @@ def parse_args(argv: list[str]) -> RunArgs:
             raise UsageError(
                 "--camera needs --camera-intrinsics FX,FY,CX,CY (pixels of the published image)"
             )
-        from vision.camera_publisher import parse_intrinsics, parse_size
+        from vision.camera_publisher import check_source, parse_intrinsics, parse_size
 
         try:
+            check_source(ns.camera)  # a GStreamer pipeline without GStreamer: refused here
             parse_intrinsics(ns.camera_intrinsics)
             if ns.camera_size:
                 parse_size(ns.camera_size)
@@ -215,6 +225,7 @@ def parse_args(argv: list[str]) -> RunArgs:
                 str(exc)
                 .replace("--intrinsics", "--camera-intrinsics")
                 .replace("--size", "--camera-size")
+                .replace("--source", "--camera")
             ) from None
         camera = (
             "--source",
@@ -231,8 +242,6 @@ def parse_args(argv: list[str]) -> RunArgs:
         raise UsageError(
             "--zenoh-connect is for a real flight (--autopilot URL); the SITL's endpoints are chosen here"
         )
-    if mocap and mocap.startswith("natnet://"):
-        natnet_bridge_args(mocap)  # refuse a bad URL before anything starts
     if ns.frame_every < 0:
         raise UsageError(f"--frame-every {ns.frame_every}: expected an integer >= 0")
     record = ns.record or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -257,28 +266,3 @@ def parse_args(argv: list[str]) -> RunArgs:
         plot=not ns.no_plot,
         quiet=ns.quiet,
     )
-
-
-def natnet_bridge_args(url: str) -> list[str]:
-    """``rhtl mocap-bridge`` options from ``natnet://HOST[?rigid_body=N&local=IP&up_axis=y|z&unicast=1]``.
-    Raises :class:`UsageError` naming what is wrong."""
-    from urllib.parse import parse_qs, urlsplit
-
-    parts = urlsplit(url)
-    if parts.scheme != "natnet" or not parts.hostname:
-        raise UsageError(
-            f"--mocap {url!r}: expected natnet://HOST[?rigid_body=N&local=IP&up_axis=y|z&unicast=1]"
-        )
-    out = ["--server", parts.hostname]
-    allowed = {"rigid_body": "--rigid-body", "local": "--local", "up_axis": "--up-axis"}
-    for key, values in parse_qs(parts.query, keep_blank_values=True).items():
-        if key == "unicast":
-            if values[-1] in ("1", "true", "yes", ""):
-                out.append("--unicast")
-            continue
-        if key not in allowed:
-            raise UsageError(
-                f"--mocap {url!r}: unknown parameter {key!r} (expected rigid_body, local, up_axis, unicast)"
-            )
-        out += [allowed[key], values[-1]]
-    return out
