@@ -3,11 +3,17 @@
 Scheme: ``rhtl/<vehicle>/<part>/<topic>`` for per-vehicle data and ``rhtl/sim/<topic>``
 for what only a simulator publishes. ``vehicle`` defaults to ``quad``; a lab flying
 several vehicles gives each its own name.
+
+:func:`role_traffic` says which process (role) publishes, subscribes to, serves and
+queries each key. The zenoh access rules of :mod:`rhtl.security` are generated from it and
+nothing else, so a process that starts using a key must be listed there, or a secured run
+drops that traffic.
 """
 
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 
 DEFAULT_VEHICLE = "quad"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
@@ -62,3 +68,61 @@ def sim_floor() -> str:
 def sim_control() -> str:
     """Queryable for SITL control (fault injection, ground truth) from tests."""
     return "rhtl/sim/control"
+
+
+# ----------------------------------------------------------------------------- who uses what
+
+
+@dataclass(frozen=True)
+class RoleTraffic:
+    """What one role's process does on zenoh. ``publishes`` and ``serves`` are exclusive
+    grants: a key no role lists there is one nobody may put or answer."""
+
+    publishes: tuple[str, ...] = ()
+    subscribes: tuple[str, ...] = ()
+    serves: tuple[str, ...] = ()  # queryables it declares and answers
+    queries: tuple[str, ...] = ()  # queryables it may query
+
+
+def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
+    """Each role's traffic, read from the code that declares the publishers, subscribers and
+    queryables (``docs/architecture.md`` lists the call sites):
+
+    * ``ground`` (``rhtl run``): decisions out; poses, observations, the onboard state,
+      frames (recorded), the clock and the floor in. The flight interface still runs inside
+      ``rhtl run``; its setpoints and status belong to ``onboard`` all the same, so a secured
+      ``rhtl run`` keeps them in-process.
+    * ``onboard`` (``rhtl fly``, the flight interface): setpoints and status out; poses and
+      the clock in.
+    * ``vision``: observations out; poses and frames in.
+    * ``mocap`` (the motion-capture bridge) and ``camera``: their one stream out.
+    * ``sitl``: poses, frames, clock and floor out; serves the control queryable.
+    * ``test``: everything in, and the SITL's control queryable; publishes nothing.
+    """
+    pose, frame = mocap_pose(vehicle), camera_frame(vehicle)
+    observation, decision = vision_observation(vehicle), planner_decision(vehicle)
+    setpoint, status = flight_setpoint(vehicle), flight_status(vehicle)
+    table = {
+        "ground": RoleTraffic(
+            publishes=(decision,),
+            subscribes=(pose, observation, setpoint, status, frame, sim_clock(), sim_floor()),
+        ),
+        "onboard": RoleTraffic(publishes=(setpoint, status), subscribes=(pose, sim_clock())),
+        "vision": RoleTraffic(publishes=(observation,), subscribes=(pose, frame)),
+        "mocap": RoleTraffic(publishes=(pose,)),
+        "camera": RoleTraffic(publishes=(frame,)),
+        "sitl": RoleTraffic(
+            publishes=(pose, frame, sim_clock(), sim_floor()), serves=(sim_control(),)
+        ),
+    }
+    everything = tuple(dict.fromkeys(k for t in table.values() for k in t.publishes))
+    table["test"] = RoleTraffic(subscribes=everything, queries=(sim_control(),))
+    return table
+
+
+def for_every_vehicle(key: str, vehicle: str = DEFAULT_VEHICLE) -> str:
+    """``key`` as built for ``vehicle``, with the vehicle as zenoh's ``*``: the key expression
+    that matches the same topic of every vehicle (``rhtl/*/mocap/pose``). ``rhtl/sim/*``
+    keys are returned as they are."""
+    prefix = f"rhtl/{_check(vehicle)}/"
+    return "rhtl/*/" + key[len(prefix) :] if key.startswith(prefix) else key
