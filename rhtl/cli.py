@@ -34,6 +34,21 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "vision.camera_publisher",
         "publish a real downward camera (OpenCV source) on zenoh",
     ),
+    "security": (
+        "rhtl.security.cli",
+        "make a lab's certificates, zenoh access rules and MAVLink signing key",
+    ),
+}
+
+# subcommand -> its security role: with RHTL_SECURITY set, the command starts only with
+# valid material for that role (rhtl.security.environment)
+SECURITY_ROLES: dict[str, str] = {
+    "sitl": "sitl",
+    "fly": "onboard",
+    "vision": "vision",
+    "run": "ground",
+    "mocap-bridge": "mocap",
+    "camera": "camera",
 }
 
 
@@ -68,15 +83,24 @@ def main(argv: list[str] | None = None) -> int:
     if name not in SUBCOMMANDS:
         print(f"rhtl: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
+    from rhtl.security import SecurityError
     from rhtl.zenoh_config import ZenohEndpointError, ZenohOpenError
 
+    if name in SECURITY_ROLES:
+        from rhtl.security.environment import SECURITY_ENV, adopt_role
+
+        try:
+            adopt_role(SECURITY_ROLES[name])
+        except SecurityError as exc:  # refuse to start: one line naming the file
+            print(f"rhtl {name}: {SECURITY_ENV}: {exc}", file=sys.stderr)
+            return 2
     module = importlib.import_module(SUBCOMMANDS[name][0])
     try:
         return int(module.main(rest) or 0)
     except KeyboardInterrupt:
         print("rhtl: interrupted", file=sys.stderr)
         return 130
-    except ZenohEndpointError as exc:  # a malformed --zenoh-* locator: bad input
+    except (ZenohEndpointError, SecurityError) as exc:  # a bad locator or material: bad input
         print(f"rhtl {name}: {exc}", file=sys.stderr)
         return 2
     except ZenohOpenError as exc:
