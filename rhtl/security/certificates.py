@@ -23,6 +23,7 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import re
+import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -86,7 +87,7 @@ def _key_usage(*, cert_sign: bool) -> x509.KeyUsage:
 def make_ca(now: datetime.datetime, days: int) -> Issued:
     """A self-signed certificate authority valid for ``days`` from ``now``."""
     key = ec.generate_private_key(ec.SECP256R1())
-    stamp = now.strftime("%Y-%m-%d %H:%M:%S UTC")
+    stamp = f"{now:%Y-%m-%d %H:%M} UTC {secrets.token_hex(4)}"  # tells two labs apart
     name = x509.Name(
         [
             x509.NameAttribute(NameOID.ORGANIZATION_NAME, "rhtl lab"),

@@ -8,7 +8,7 @@ machine that runs the camera.
 
 "It never arrives" is decided without sleeping: the forged sample is followed **on the
 same link** by a sample the receiver does accept (zenoh keeps the order of one session's
-samples of one priority on one link, and :class:`~tests.security.peers.Inbox` keeps it on
+samples of one priority on one link, and :class:`~security_peers.Inbox` keeps it on
 arrival), so once the follower has arrived the forged one would have too. Where the attacker has no link at all, a legitimate peer of the same
 receiver connects after it and is served first.
 
@@ -25,11 +25,7 @@ from typing import Any
 
 import pytest
 import zenoh
-
-from rhtl import keys
-from rhtl.messages import MocapPose
-from rhtl.security.layout import RoleFiles
-from tests.security.peers import (
+from security_peers import (
     Inbox,
     announce_everything,
     attacker_session,
@@ -41,6 +37,10 @@ from tests.security.peers import (
     wait_matched,
     weakened_session,
 )
+
+from rhtl import keys
+from rhtl.messages import MocapPose
+from rhtl.security.layout import RoleFiles
 
 POSE = keys.mocap_pose()
 OBSERVATION = keys.vision_observation()
