@@ -22,6 +22,7 @@ import enum
 import ipaddress
 import json
 import logging
+import os
 import re
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Literal
@@ -60,6 +61,23 @@ def _resolve(
 
         return security_from_environment()
     return security
+
+
+def loopback_locator(
+    port: int,
+    security: RoleSecurity | Literal[_Default.FROM_ENVIRONMENT] | None = FROM_ENVIRONMENT,
+) -> str:
+    """The locator of ``port`` on this machine's loopback: ``tls/127.0.0.1:PORT`` when
+    security is on (``RHTL_SECURITY`` set, by default), else ``tcp/127.0.0.1:PORT``. For the
+    locators a process makes up for its children, so that they follow the security setting;
+    a locator a user wrote is never rewritten (see :func:`make_config`)."""
+    if security is FROM_ENVIRONMENT:
+        from rhtl.security.environment import SECURITY_ENV
+
+        on = bool(os.environ.get(SECURITY_ENV, ""))
+    else:
+        on = security is not None
+    return f"{'tls' if on else 'tcp'}/127.0.0.1:{port}"
 
 
 def _check_locators(

@@ -34,7 +34,7 @@ from rhtl.security import SecurityError
 from rhtl.security import environment as security_env
 from rhtl.security.layout import RoleFiles
 from rhtl.security.role_material import load_role_security
-from rhtl.zenoh_config import ZenohEndpointError, make_config, open_session
+from rhtl.zenoh_config import ZenohEndpointError, loopback_locator, make_config, open_session
 from sitl.testing import start_sitl
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -147,6 +147,16 @@ def test_make_config_takes_security_from_the_environment(
     # explicitly none: plain, whatever the environment says
     plain = make_config(listen=["tcp/127.0.0.1:7447"], security=None)
     assert json.loads(plain.get_json("access_control/enabled")) is False
+
+
+def test_loopback_locator_follows_the_security_setting(
+    lab: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert loopback_locator(7447) == "tcp/127.0.0.1:7447"
+    monkeypatch.setenv("RHTL_SECURITY", str(lab))
+    assert loopback_locator(7447) == "tls/127.0.0.1:7447"
+    assert loopback_locator(7447, security=None) == "tcp/127.0.0.1:7447"
+    assert loopback_locator(0, security=load_role_security(lab, "sitl")) == "tls/127.0.0.1:0"
 
 
 def test_security_argument_for_the_coming_flag(
