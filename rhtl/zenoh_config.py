@@ -88,12 +88,19 @@ def _check_locators(
             raise ZenohEndpointError(
                 f"zenoh endpoint {ep!r}: expected a locator like tcp/127.0.0.1:7447"
             )
-        if security is not None and not ep.startswith("tls/"):
+        if security is None:
+            continue
+        if not ep.startswith("tls/"):
             proto, _, rest = ep.partition("/")
             hint = f": write tls/{rest}" if proto == "tcp" else ""
             raise ZenohEndpointError(
                 f"zenoh endpoint {ep!r}: security is on (role {security.role!r}), so every "
                 f"zenoh link is TLS{hint}"
+            )
+        if "#" in ep:  # endpoint configuration overrides the link's TLS settings
+            raise ZenohEndpointError(
+                f"zenoh endpoint {ep!r}: security is on, so a locator may not carry its own "
+                "configuration ('#...': it could turn off certificate checks)"
             )
 
 

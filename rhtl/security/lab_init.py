@@ -29,6 +29,7 @@ from pathlib import Path
 from rhtl.security import SecurityError
 from rhtl.security.certificates import Issued, make_ca, make_role_certificate
 from rhtl.security.layout import ROLES, RoleFiles
+from rhtl.security.role_material import check_directory
 from rhtl.security.session_settings import config_document, session_settings
 
 MAX_DAYS = 3650
@@ -99,6 +100,7 @@ def init_lab(
             raise SecurityError(f"--host {role}=...: {exc}") from None
     mavlink_key_hex = secrets.token_bytes(32).hex()
     lab.mkdir(mode=0o700, parents=True, exist_ok=True)
+    check_directory(lab)  # what others may change would not be loaded anyway
     staged: dict[str, Path] = {}
     try:
         for role in ROLES:

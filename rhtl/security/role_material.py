@@ -5,7 +5,8 @@ file and what is wrong, when:
 
 * the directory or a file is missing, or a file is not a regular file;
 * a private key (the TLS key, the MAVLink signing key) can be read by group or others
-  (``chmod 600``, as ssh demands), or the directory or any file can be written by them;
+  (``chmod 600``, as ssh demands), or the lab directory, the role's directory or any file
+  can be written by them (they could swap the CA: trust comes from the directory itself);
 * ``ca.crt`` is not a certificate authority, or is not valid now;
 * the role's certificate is not signed by that CA, is not valid now (expired or not yet
   valid), lacks the serverAuth/clientAuth usages zenoh needs, or is another role's
@@ -68,6 +69,17 @@ class RoleSecurity:
 
 def _mode(path: Path) -> int:
     return stat.S_IMODE(path.stat().st_mode)
+
+
+def check_directory(path: Path) -> None:
+    """Refuse a directory other users may change (they could swap the CA certificate or a
+    whole role directory), unless it is sticky like ``/tmp``."""
+    st = path.stat()
+    if st.st_mode & 0o022 and not st.st_mode & stat.S_ISVTX:
+        raise SecurityError(
+            f"{path}: permissions {stat.S_IMODE(st.st_mode):04o} let other users change "
+            "what is in it (chmod 700 it)"
+        )
 
 
 def _check_file(path: Path, *, secret: bool) -> None:
@@ -171,16 +183,13 @@ def load_role_security(
     lab = Path(lab_dir)
     if not lab.is_dir():
         raise SecurityError(f"{lab}: no such directory (rhtl security init {lab} makes one)")
+    check_directory(lab)
     files = RoleFiles.under(lab, role)
     if not files.directory.is_dir():
         raise SecurityError(
             f"{files.directory}: missing (copy the {role!r} directory that rhtl security init wrote)"
         )
-    if _mode(files.directory) & 0o022:
-        raise SecurityError(
-            f"{files.directory}: permissions {_mode(files.directory):04o} let other users "
-            "change its files (chmod 700 it)"
-        )
+    check_directory(files.directory)
     for path in (files.ca_cert, files.cert):
         _check_file(path, secret=False)
     _check_file(files.key, secret=True)

@@ -221,3 +221,11 @@ def test_cli(tmp_path: Path) -> None:
     bad = _rhtl("init", str(tmp_path / "other"), "--host", "ground")
     assert bad.returncode == 2
     assert bad.stderr.strip() == "rhtl security: --host 'ground': expected ROLE=HOST[,HOST...]"
+
+
+def test_refuses_a_directory_others_may_change(tmp_path: Path) -> None:
+    (tmp_path / "lab").mkdir()
+    os.chmod(tmp_path / "lab", 0o777)
+    with pytest.raises(SecurityError, match=r"permissions 0777 let other users change"):
+        init_lab(tmp_path / "lab")
+    assert list((tmp_path / "lab").iterdir()) == []

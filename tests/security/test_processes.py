@@ -144,6 +144,8 @@ def test_make_config_takes_security_from_the_environment(
     assert json.loads(conf.get_json("access_control/enabled")) is True
     with pytest.raises(ZenohEndpointError, match="role 'vision'"):
         make_config(connect=["udp/127.0.0.1:7447"])
+    with pytest.raises(ZenohEndpointError, match="may not carry its own configuration"):
+        make_config(connect=["tls/127.0.0.1:7447#enable_mtls=false"])
     # explicitly none: plain, whatever the environment says
     plain = make_config(listen=["tcp/127.0.0.1:7447"], security=None)
     assert json.loads(plain.get_json("access_control/enabled")) is False

@@ -115,10 +115,15 @@ CASES: dict[str, tuple[Damage, str, str]] = {
         "ground/ca.crt",
         "permissions 0666 let other users change it",
     ),
-    "directory writable by everyone": (
+    "role directory writable by everyone": (
         lambda lab, _: os.chmod(lab / "ground", 0o777),
         "ground",
-        "permissions 0777 let other users change its files (chmod 700 it)",
+        "permissions 0777 let other users change what is in it (chmod 700 it)",
+    ),
+    "lab directory writable by the group": (
+        lambda lab, _: os.chmod(lab, 0o770),
+        "",
+        "permissions 0770 let other users change what is in it (chmod 700 it)",
     ),
     "certificate is a directory": (
         lambda lab, _: _dir_for_file(lab / "ground" / "ground.crt"),
@@ -197,9 +202,14 @@ def test_bad_material_is_refused_naming_the_file(
     with pytest.raises(SecurityError) as err:
         load_role_security(lab_copy, "ground")
     message = str(err.value)
-    assert message.startswith(f"{lab_copy / where}: "), message
+    assert message.startswith(f"{lab_copy / where if where else lab_copy}: "), message
     assert what in message, message
     assert "\n" not in message
+
+
+def test_a_sticky_lab_directory_is_accepted(lab_copy: Path) -> None:
+    os.chmod(lab_copy, 0o1777)  # like /tmp: others cannot rename what is ours
+    assert load_role_security(lab_copy, "ground").role == "ground"
 
 
 def test_missing_lab_directory(tmp_path: Path) -> None:
