@@ -46,11 +46,13 @@ from rhtl.mission import Mission
 from sitl.ardupilot_dialect import ArduPilotDialect
 from sitl.autopilot import AutopilotCore, AutopilotSettings
 from sitl.controller import CascadeController
-from sitl.dialect import AutopilotDialect, LocalFrame
+from sitl.dialect import AutopilotDialect, Peers
+from sitl.estimator import Estimator, GeodeticOrigin
 from sitl.faults import FaultConfig, FaultInjector
 from sitl.mavlink_link import MavlinkLink, UdpUrl
-from sitl.mavlink_server import GeodeticOrigin, MavlinkServer
+from sitl.mavlink_server import MavlinkServer
 from sitl.mocap import MocapConfig, MocapSystem
+from sitl.params import load_assignments
 from sitl.px4_dialect import Px4Dialect
 from sitl.vehicle import Quadrotor, VehicleParams
 
@@ -65,8 +67,10 @@ class SitlOptions:
     speed: float | None = 1.0  # None: as fast as possible
     seed: int = 0
     physics_hz: float = 250.0
-    signing_key: bytes | None = None
-    require_ev: bool = False
+    signing_key: bytes | None = None  # a key already installed on the vehicle
+    gps_fix: bool = False  # outdoors: a GNSS fix and a usable compass (default: indoors)
+    # parameter-file lines (source, line number, text) applied at boot: --params / --param
+    param_lines: tuple[tuple[str, int, str], ...] = ()
     camera: bool = True
     camera_width: int = 320
     camera_height: int = 240
@@ -96,30 +100,30 @@ class Simulation:
         self.start_enu_m = (cx, cy, 0.0)
         self.vehicle = Quadrotor(options.vehicle, pos_enu_m=self.start_enu_m, yaw_enu_rad=0.0)
         self.controller = CascadeController(options.vehicle)
-        settings = AutopilotSettings(
-            takeoff_alt_m=mission.vehicle.altitude_m, require_external_vision=options.require_ev
+        self.estimator = Estimator(options.gps_fix, options.origin, self.start_enu_m)
+        self.core = AutopilotCore(
+            self.vehicle, self.controller, AutopilotSettings(), self.estimator
         )
-        self.core = AutopilotCore(self.vehicle, self.controller, settings)
-        self.frame = LocalFrame(self.start_enu_m)
+        self.peers = Peers()
         self.dialect: AutopilotDialect
         if options.autopilot == "px4":
-            self.dialect = Px4Dialect(self.core, self.frame, options.origin.alt_amsl_m)
+            self.dialect = Px4Dialect(self.core, self.estimator, self.peers)
             mav_module = common
         elif options.autopilot == "ardupilot":
-            self.dialect = ArduPilotDialect(self.core, self.frame, options.origin.alt_amsl_m)
+            self.dialect = ArduPilotDialect(self.core, self.estimator, self.peers)
             mav_module = ardupilotmega
         else:
             raise ValueError(f"--autopilot {options.autopilot!r}: expected px4 or ardupilot")
-        self.links = [
-            MavlinkLink(options.mavlink, "mavlink", mav_module, self.faults, options.signing_key, 0)
-        ]
+        # the lab's parameter set, loaded before this boot (raises ParamFileError)
+        self.params_applied = load_assignments(self.dialect.params, options.param_lines)
+        self.dialect.boot(0.0)
+        self.links = [MavlinkLink(options.mavlink, "mavlink", mav_module, self.faults, 0)]
         if options.gcs is not None:
-            self.links.append(
-                MavlinkLink(options.gcs, "gcs", mav_module, self.faults, options.signing_key, 1)
-            )
+            self.links.append(MavlinkLink(options.gcs, "gcs", mav_module, self.faults, 1))
         self.server = MavlinkServer(
-            self.links, self.dialect, self.core, self.frame, options.origin, mav_module
-        )
+            self.links, self.dialect, self.core, self.estimator, self.peers, mav_module,
+            signing_key=options.signing_key,
+        )  # fmt: skip
 
         self.session = session
         self._pub_mocap = self._pub_clock = self._pub_frame = self._pub_floor = None
@@ -232,6 +236,26 @@ class Simulation:
                 "behaviour": self.core.behaviour.value,
                 "mode": self.dialect.mode_name(),
                 "position_valid": self.core.position_valid(),
+                "estimator": {
+                    "aiding": self.estimator.aiding,
+                    "vision_fused": self.estimator.vision_count,
+                    "yaw_align": self.estimator.yaw_align,
+                    "global_valid": self.estimator.global_valid,
+                    "origin": None
+                    if self.estimator.origin is None
+                    else [
+                        self.estimator.origin.lat_deg,
+                        self.estimator.origin.lon_deg,
+                        self.estimator.origin.alt_amsl_m,
+                    ],
+                },
+                "home_enu_m": None
+                if self.dialect.home is None
+                else [float(x) for x in self.dialect.home.pos_enu_m],
+                "signing": self.server.signing_key is not None,
+                "boots": self.server.boots,
+                "params_pending_reboot": self.dialect.params.pending_reboot(),
+                "gcs_peers": sorted([[*k, p.mav_type] for k, p in self.peers.by_id.items()]),
                 "start_enu_m": list(self.start_enu_m),
                 "floor": [[c[0], c[1], lab] for c, lab in sorted(self.floor.labels().items())],
             }

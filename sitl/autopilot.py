@@ -10,13 +10,15 @@ knows no MAVLink. Behaviours:
 * ``EXTERNAL``: follow the latest external set point (OFFBOARD / GUIDED).
 * ``LAND``: descend at ``land_speed_mps`` above the take-off point's floor; once on the
   floor the land detector waits ``disarm_after_land_s`` and disarms.
+* ``RTL``: climb (never descend) to the return altitude above home, fly to home at it, then
+  land there — PX4's ``RTL_RETURN_ALT`` / ArduPilot's ``RTL_ALT`` behaviour (PX4
+  ``RtlDirect::on_active`` climb → return → descend → land; ArduCopter ``ModeRTL`` climb →
+  return → final descent → land).
 
 Timers run on the simulated time passed to :meth:`AutopilotCore.step` (never the wall clock).
 
-The emulated estimator reports the true state while valid. With ``require_external_vision``
-it is valid only while a VISION_POSITION_ESTIMATE/ODOMETRY arrived in the last
-``ev_timeout_s`` (PX4 EKF2's 400 ms); when it becomes invalid in flight the vehicle lands
-(the failsafe PX4 takes without a position estimate), and arming is refused without it.
+Whether a position estimate exists is the :class:`sitl.estimator.Estimator`'s business
+(``position_valid``); the failsafes that follow from losing it are the dialects'.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import numpy as np
 
 from rhtl.frames import quat_to_euler
 from sitl.controller import CascadeController, FlightTarget
+from sitl.estimator import Estimator
 from sitl.vehicle import Quadrotor
 
 log = logging.getLogger(__name__)
@@ -42,6 +45,7 @@ class Behaviour(enum.Enum):
     HOLD = "hold"
     EXTERNAL = "external"
     LAND = "land"
+    RTL = "rtl"
 
 
 class ArmRefused(Exception):
@@ -52,22 +56,24 @@ class ArmRefused(Exception):
 class AutopilotSettings:
     """Tunable behaviour (the dialects expose these as parameters)."""
 
-    takeoff_alt_m: float = 1.0
     takeoff_speed_mps: float = 1.5
     land_speed_mps: float = 0.7
     disarm_after_land_s: float = 2.0
     disarm_preflight_s: float = 10.0  # armed on the ground without taking off
-    require_external_vision: bool = False
-    ev_timeout_s: float = 0.4
 
 
 class AutopilotCore:
     def __init__(
-        self, vehicle: Quadrotor, controller: CascadeController, settings: AutopilotSettings
+        self,
+        vehicle: Quadrotor,
+        controller: CascadeController,
+        settings: AutopilotSettings,
+        estimator: Estimator,
     ) -> None:
         self.vehicle = vehicle
         self.controller = controller
         self.settings = settings
+        self.estimator = estimator
         self.armed = False
         self.behaviour = Behaviour.IDLE
         self.external_target = FlightTarget()
@@ -75,9 +81,10 @@ class AutopilotCore:
         self._takeoff_target_z = 0.0
         self._armed_at_s = 0.0
         self._touchdown_at_s: float | None = None
-        self._last_ev_s: float | None = None
         self._now_s = 0.0
-        self._ev_was_valid = False
+        self._rtl_alt_z = 0.0
+        self._rtl_home_xy = (0.0, 0.0)
+        self._rtl_climbed = False
         self.listeners: list[Callable[[str, str], None]] = []  # (event, reason)
         self.ground_z_m = 0.0
 
@@ -87,22 +94,16 @@ class AutopilotCore:
         return not self.vehicle.state.on_ground
 
     def position_valid(self) -> bool:
-        if not self.settings.require_external_vision:
-            return True
-        return (
-            self._last_ev_s is not None
-            and self._now_s - self._last_ev_s <= self.settings.ev_timeout_s
-        )
+        return self.estimator.local_xy_valid
 
     def yaw_enu_rad(self) -> float:
         return quat_to_euler(tuple(self.vehicle.state.q_enu_flu_wxyz))[2]
 
     # ------------------------------------------------------------------ commands
     def arm(self) -> None:
+        """Arm; the dialect has run its pre-arm checks."""
         if self.armed:
             return
-        if not self.position_valid():
-            raise ArmRefused("Arming denied: no position estimate (external vision required)")
         self.armed = True
         self._armed_at_s = self._now_s
         self.controller.reset()
@@ -146,24 +147,29 @@ class AutopilotCore:
     def set_external_target(self, target: FlightTarget) -> None:
         self.external_target = target
 
-    def note_external_vision(self, now_s: float) -> None:
-        self._last_ev_s = now_s
+    def rtl(self, home_enu_m: tuple[float, float, float], return_alt_m: float) -> None:
+        """Return to ``home_enu_m`` at ``return_alt_m`` above it (never lower than now)."""
+        z = self.vehicle.state.pos_enu_m[2]
+        self._rtl_alt_z = max(float(z), home_enu_m[2] + return_alt_m)
+        self._rtl_home_xy = (home_enu_m[0], home_enu_m[1])
+        self._hold_pos = self.vehicle.state.pos_enu_m.copy()
+        self._rtl_climbed = False
+        self._touchdown_at_s = None
+        self.behaviour = Behaviour.RTL if self.armed and self.in_air else self.behaviour
+        if self.armed and not self.in_air:
+            self.land()
+
+    def terminate(self, reason: str) -> None:
+        """Flight termination: motors off wherever the vehicle is."""
+        if self.armed:
+            self.armed = False
+            self.behaviour = Behaviour.IDLE
+            self._emit("disarmed", reason)
 
     # ------------------------------------------------------------------ the loop
     def step(self, now_s: float, dt_s: float) -> None:
         self._now_s = now_s
         s = self.vehicle.state
-        valid = self.position_valid()
-        lost = self.settings.require_external_vision and self._ev_was_valid and not valid
-        if lost and self.armed and self.in_air and self.behaviour is not Behaviour.LAND:
-            log.warning(
-                "estimator: no external vision for %.0f ms, landing",
-                self.settings.ev_timeout_s * 1e3,
-            )
-            self.land()
-            self._emit("failsafe_land", "external vision lost")
-        self._ev_was_valid = valid
-
         if not self.armed:
             self.vehicle.set_rotor_commands(np.zeros(4))
             self.controller.reset()
@@ -189,6 +195,8 @@ class AutopilotCore:
             )
             self.behaviour = Behaviour.HOLD
             self._emit("takeoff_complete", "altitude reached")
+        if self.behaviour is Behaviour.RTL:
+            self._rtl_progress()
         if self.behaviour in (Behaviour.LAND, Behaviour.EXTERNAL) and not self.in_air:
             if self._touchdown_at_s is None:
                 self._touchdown_at_s = now_s
@@ -197,10 +205,25 @@ class AutopilotCore:
         elif self.in_air:
             self._touchdown_at_s = None
 
+    def _rtl_progress(self) -> None:
+        p = self.vehicle.state.pos_enu_m
+        if not self._rtl_climbed and p[2] >= self._rtl_alt_z - 0.1:
+            self._rtl_climbed = True
+        hx, hy = self._rtl_home_xy
+        if self._rtl_climbed and math.hypot(p[0] - hx, p[1] - hy) < 0.2:
+            self._hold_pos = np.array([hx, hy, p[2]])
+            self.behaviour = Behaviour.LAND
+            self._emit("rtl_landing", "home reached")
+
     def _target(self) -> FlightTarget:
         s = self.vehicle.state
         hp = self._hold_pos
         nan = math.nan
+        if self.behaviour is Behaviour.RTL:
+            if not self._rtl_climbed:
+                return FlightTarget(pos_enu_m=(hp[0], hp[1], self._rtl_alt_z))
+            hx, hy = self._rtl_home_xy
+            return FlightTarget(pos_enu_m=(hx, hy, self._rtl_alt_z))
         if self.behaviour is Behaviour.TAKEOFF:
             dz = self._takeoff_target_z - s.pos_enu_m[2]
             vz = min(

@@ -1,5 +1,11 @@
 """``rhtl sitl MISSION.toml [options]``: start the bundled quadrotor SITL.
 
+The emulated autopilot starts with its firmware's parameter defaults, indoors (a GNSS
+receiver without a fix, a disturbed compass): like a real mocap-only vehicle it will not fly
+until it has been given the parameters a lab sets (``--params FILE``, repeatable, e.g.
+``onboard/params/px4_mocap.params``; ``--param NAME=VALUE``, applied after the files) and
+until external vision and an EKF origin arrive. ``--gps`` puts it outdoors with a fix.
+
 Prints exactly one line to stdout when ready, a JSON object
 ``{"event": "ready", "mavlink": ..., "gcs": ..., "zenoh": ..., "autopilot": ..., "speed": ...}``
 (plus ``"mavlink_local_port"`` and ``"camera"``), then runs until SIGINT/SIGTERM (or
@@ -22,6 +28,7 @@ from rhtl.zenoh_config import make_config, open_session
 from sitl.faults import FaultConfig
 from sitl.mavlink_link import LinkUrlError, UdpUrl, signing_key_bytes
 from sitl.mocap import MocapConfig
+from sitl.params import ParamFileError, assignment_lines, read_param_file
 
 log = logging.getLogger(__name__)
 
@@ -88,12 +95,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--signing-key",
         default=None,
-        help="MAVLink 2 signing key: 64 hex digits or a passphrase (SHA-256)",
+        help="a MAVLink 2 signing key already installed on the vehicle: 64 hex digits or a "
+        "passphrase (SHA-256); without it SETUP_SIGNING installs one",
     )
     p.add_argument(
-        "--require-ev",
+        "--params",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="parameter file loaded before boot (NAME VALUE lines, .parm, PX4 'param set', "
+        "QGroundControl .params); repeatable",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="one parameter, applied after --params; repeatable",
+    )
+    p.add_argument(
+        "--gps",
         action="store_true",
-        help="position valid only with external vision (400 ms timeout)",
+        help="outdoors: a GNSS fix and a usable compass (default: indoors, no fix)",
     )
     p.add_argument("--no-camera", action="store_true", help="do not render camera frames")
     p.add_argument("--camera-width", type=int, default=320)
@@ -163,7 +186,9 @@ def main(argv: list[str]) -> int:
                 "--signing-key: expected a key (64 hex digits or a passphrase), got an empty string"
             )
         make_config(listen=[] if args.zenoh_listen == "none" else [args.zenoh_listen])
-    except (MissionError, LinkUrlError, ValueError) as exc:
+        param_lines = [line for f in args.params for line in read_param_file(f)]
+        param_lines += assignment_lines(args.param)
+    except (MissionError, LinkUrlError, ParamFileError, ValueError) as exc:
         print(f"rhtl sitl: {exc}", file=sys.stderr)
         return 2
 
@@ -178,7 +203,8 @@ def main(argv: list[str]) -> int:
         seed=args.seed,
         physics_hz=args.physics_hz,
         signing_key=signing_key_bytes(args.signing_key) if args.signing_key else None,
-        require_ev=args.require_ev,
+        gps_fix=args.gps,
+        param_lines=tuple(param_lines),
         camera=not args.no_camera,
         camera_width=args.camera_width,
         camera_height=args.camera_height,
@@ -197,7 +223,7 @@ def main(argv: list[str]) -> int:
     try:
         try:
             sim = Simulation(mission, options, session)
-        except FloorError as exc:
+        except (FloorError, ParamFileError) as exc:
             print(f"rhtl sitl: {exc}", file=sys.stderr)
             return 2
         except ValueError as exc:
@@ -224,6 +250,8 @@ def main(argv: list[str]) -> int:
             "autopilot": args.autopilot,
             "speed": "max" if args.speed is None else args.speed,
             "camera": not args.no_camera,
+            "gps": args.gps,
+            "params": [f"{n}={v:g}" for n, v in sim.params_applied],
         }
         print(json.dumps(ready), flush=True)
         wall0 = time.monotonic()

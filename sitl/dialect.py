@@ -1,28 +1,31 @@
 """What the MAVLink server needs from an autopilot flavour, and the pieces both share.
 
 A flavour (:class:`sitl.px4_dialect.Px4Dialect`, :class:`sitl.ardupilot_dialect.ArduPilotDialect`)
-owns its mode names and custom-mode encoding, its command semantics and result codes, its
-set-point rules and timeouts, and its parameter names. The server owns everything that is
-the same for both (telemetry, PARAM/TIMESYNC/message-interval plumbing, signing).
+owns everything the two firmwares do differently: mode names and custom-mode encoding,
+command semantics and result codes, arming and mode requirements, which vision messages its
+receiver and estimator accept, the EKF origin and home, failsafes and their parameters,
+default streams and message-interval rules, SYS_STATUS and estimator-status bits, and which
+unsigned messages its signing accepts. The server owns what is the same for both (telemetry
+encoding, PARAM/TIMESYNC plumbing, the links).
 
-Frames: MAVLink LOCAL_NED positions are relative to the EKF origin, which is the vehicle's
-start position on the floor; ``LocalFrame`` converts between that and the simulator's ENU
-world (the motion-capture / grid frame) with :mod:`rhtl.frames`.
+Frames: MAVLink LOCAL_NED positions are in the estimator's local frame
+(:meth:`sitl.estimator.Estimator.local_ned_m`): the vision frame when the position comes
+from vision, the first-fix point when it comes from GNSS.
 """
 
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
-from rhtl.frames import enu_to_ned, ned_to_enu, yaw_enu_to_ned, yaw_ned_to_enu
+from rhtl.frames import ned_to_enu, yaw_enu_to_ned, yaw_ned_to_enu
 from sitl.controller import FlightTarget
+from sitl.estimator import Estimator, GeodeticOrigin
+from sitl.params import ParamTable
 
 # POSITION_TARGET_TYPEMASK bits (set = ignore)
 IGNORE_PX, IGNORE_PY, IGNORE_PZ = 1, 2, 4
@@ -32,26 +35,12 @@ FORCE_SETPOINT = 512
 IGNORE_YAW, IGNORE_YAW_RATE = 1024, 2048
 
 Result = tuple[int, str | None]  # (MAV_RESULT, optional STATUSTEXT)
-
-
-@dataclass(frozen=True)
-class LocalFrame:
-    """The EKF origin: the start position in ENU world coordinates."""
-
-    origin_enu_m: tuple[float, float, float]
-
-    def ned_from_world(self, pos_enu_m: np.ndarray) -> tuple[float, float, float]:
-        return enu_to_ned(np.asarray(pos_enu_m) - np.asarray(self.origin_enu_m))
-
-    def world_from_ned(self, pos_ned_m: tuple[float, float, float]) -> tuple[float, float, float]:
-        e = ned_to_enu(pos_ned_m)
-        o = self.origin_enu_m
-        return (e[0] + o[0], e[1] + o[1], e[2] + o[2])
+MAV_TYPE_GCS = 6
 
 
 def setpoint_to_target(
     msg: Any,
-    frame: LocalFrame,
+    world_from_ned: Callable[[tuple[float, float, float]], tuple[float, float, float]],
     yaw_enu_rad: float,
     pos_enu_m: np.ndarray,
     body: bool,
@@ -61,7 +50,7 @@ def setpoint_to_target(
 
     ``body``: the vectors are in the heading frame (BODY_NED: x forward, y right, z down,
     rotated by the vehicle's yaw only); ``offset``: positions are relative to the current
-    position instead of the EKF origin. Ignored components become NaN."""
+    position instead of the local origin. Ignored components become NaN."""
     mask = int(msg.type_mask)
     nan = math.nan
 
@@ -91,7 +80,7 @@ def setpoint_to_target(
         d = ned_to_enu(p)
         p_enu = tuple(float(pos_enu_m[i]) + d[i] for i in range(3))
     else:
-        p_enu = frame.world_from_ned(p)
+        p_enu = world_from_ned(p)
     yaw = nan if mask & IGNORE_YAW else yaw_ned_to_enu(float(msg.yaw))
     # a NED yaw rate is about down (clockwise seen from above), an ENU one about up
     yaw_rate = 0.0 if mask & IGNORE_YAW_RATE else -float(msg.yaw_rate)
@@ -115,76 +104,47 @@ def target_has_motion(target: FlightTarget) -> bool:
     )
 
 
-# ----------------------------------------------------------------------------- parameters
+# ----------------------------------------------------------------------------- peers, home
 
 
 @dataclass
-class Param:
-    name: str
-    value: float
-    is_int: bool = False
-    on_set: Callable[[float], None] | None = None
-    minimum: float = -math.inf
-    maximum: float = math.inf
+class Peer:
+    sysid: int
+    compid: int
+    mav_type: int
+    last_heartbeat_s: float
 
 
-class ParamTable:
-    """A small ordered parameter set. ``int_bytewise``: INT32 values travel as their bytes in
-    the float field (PX4); otherwise they are cast to float (ArduPilot)."""
+class Peers:
+    """Who has sent heartbeats, by (system, component): the data-link and GCS failsafes
+    decide from this which ground stations are alive."""
 
-    def __init__(self, params: list[Param], int_bytewise: bool) -> None:
-        self._params = {p.name: p for p in params}
-        self._order = [p.name for p in params]
-        self.int_bytewise = int_bytewise
+    def __init__(self) -> None:
+        self.by_id: dict[tuple[int, int], Peer] = {}
 
-    def __len__(self) -> int:
-        return len(self._order)
+    def heartbeat(self, sysid: int, compid: int, mav_type: int, now_s: float) -> None:
+        self.by_id[(sysid, compid)] = Peer(sysid, compid, mav_type, now_s)
 
-    def names(self) -> list[str]:
-        return list(self._order)
+    def last_heartbeat_s(self, pred: Callable[[Peer], bool]) -> float | None:
+        times = [p.last_heartbeat_s for p in self.by_id.values() if pred(p)]
+        return max(times) if times else None
 
-    def get(self, name: str) -> Param | None:
-        return self._params.get(name)
 
-    def index(self, name: str) -> int:
-        return self._order.index(name)
+@dataclass(frozen=True)
+class Home:
+    """The home position: where RTL returns to, and what HOME_POSITION reports."""
 
-    def by_index(self, i: int) -> Param | None:
-        return self._params[self._order[i]] if 0 <= i < len(self._order) else None
+    pos_enu_m: tuple[float, float, float]
+    geo: GeodeticOrigin  # latitude, longitude and altitude AMSL of that point
 
-    def value(self, name: str) -> float:
-        return self._params[name].value
 
-    def encode(self, p: Param) -> tuple[float, int]:
-        """(param_value field, MAV_PARAM_TYPE)."""
-        if not p.is_int:
-            return float(p.value), mavlink.MAV_PARAM_TYPE_REAL32
-        if self.int_bytewise:
-            return struct.unpack("<f", struct.pack("<i", int(p.value)))[
-                0
-            ], mavlink.MAV_PARAM_TYPE_INT32
-        return float(int(p.value)), mavlink.MAV_PARAM_TYPE_INT32
-
-    def set_from_wire(self, name: str, raw: float, param_type: int) -> Param | None:
-        p = self._params.get(name)
-        if p is None:
-            return None
-        if (
-            p.is_int
-            and self.int_bytewise
-            and param_type in (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32)
-        ):
-            value = float(struct.unpack("<i", struct.pack("<f", raw))[0])
-        elif p.is_int:
-            value = float(round(raw))
-        else:
-            value = float(raw)
-        if not math.isfinite(value):
-            return p
-        p.value = min(max(value, p.minimum), p.maximum)
-        if p.on_set is not None:
-            p.on_set(p.value)
-        return p
+def home_here(estimator: Estimator, pos_enu_m: np.ndarray) -> Home | None:
+    """A home at ``pos_enu_m``, which needs the estimator's origin (a global position)."""
+    g = estimator.geodetic(pos_enu_m)
+    if g is None:
+        return None
+    p = (float(pos_enu_m[0]), float(pos_enu_m[1]), float(pos_enu_m[2]))
+    return Home(p, GeodeticOrigin(*g))
 
 
 # ----------------------------------------------------------------------------- the interface
@@ -194,6 +154,12 @@ class AutopilotDialect(Protocol):
     name: str  # "px4" | "ardupilot"
     mav_autopilot: int  # MAV_AUTOPILOT_*
     params: ParamTable
+    home: Home | None
+    announce: list[str]  # messages to send once now (the server drains it)
+
+    def boot(self, now_s: float) -> None:
+        """Power-on (and MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN): stored parameters become
+        active, the estimator and home are reset, the boot mode is entered."""
 
     def heartbeat_modes(self) -> tuple[int, int]:
         """(base_mode, custom_mode) for HEARTBEAT."""
@@ -209,10 +175,54 @@ class AutopilotDialect(Protocol):
 
     def handle_set_mode(self, base_mode: int, custom_mode: int, now_s: float) -> Result: ...
 
-    def handle_setpoint(self, msg: Any, now_s: float) -> None:
-        """A SET_POSITION_TARGET_LOCAL_NED."""
+    def handle_setpoint(self, msg: Any, now_s: float) -> str | None:
+        """A SET_POSITION_TARGET_LOCAL_NED; returns a STATUSTEXT to send, if any."""
+        ...
+
+    def handle_vision(self, msg: Any, now_s: float) -> str | None:
+        """ODOMETRY / VISION_POSITION_ESTIMATE / ATT_POS_MOCAP / VISION_SPEED_ESTIMATE as
+        the firmware's receiver and estimator treat it; returns a STATUSTEXT, if any."""
+        ...
+
+    def handle_set_gps_global_origin(self, msg: Any, now_s: float) -> bool:
+        """SET_GPS_GLOBAL_ORIGIN; True when GPS_GLOBAL_ORIGIN is to be sent back."""
         ...
 
     def update(self, now_s: float) -> list[str]:
-        """Timeouts and mode bookkeeping; returns STATUSTEXT lines to send."""
+        """Timeouts, failsafes and mode bookkeeping; returns STATUSTEXT lines to send."""
+        ...
+
+    def default_rates_hz(self, link_index: int) -> dict[str, float]:
+        """The streams this firmware sends on a link before anyone asks."""
+        ...
+
+    def interval_request(
+        self, name: str | None, interval_us: float, param3: float, link_index: int
+    ) -> tuple[int, float | None]:
+        """MAV_CMD_SET_MESSAGE_INTERVAL → (MAV_RESULT, new rate in Hz or None)."""
+        ...
+
+    def data_stream_groups(self) -> dict[int, tuple[str, ...]]:
+        """REQUEST_DATA_STREAM groups (ArduPilot); empty if the firmware ignores them."""
+        ...
+
+    def accepts_unsigned(self, link_index: int, msg_id: int) -> bool:
+        """Once a signing key is installed, which unsigned messages are still accepted."""
+        ...
+
+    def setup_signing(self, signed: bool, key_installed: bool, disable: bool) -> Result:
+        """May a SETUP_SIGNING (signed or not) install or clear the key now?"""
+        ...
+
+    def sys_status_bits(self) -> tuple[int, int, int]:
+        """SYS_STATUS onboard_control_sensors (present, enabled, health)."""
+        ...
+
+    def estimator_flags(self) -> int:
+        """ESTIMATOR_STATUS / EKF_STATUS_REPORT flags."""
+        ...
+
+    def commands_for_us(self, target_system: int, target_component: int) -> Result | None:
+        """None if a command so addressed is ours; else the ACK to send (or (-1, None) to
+        ignore it silently)."""
         ...

@@ -8,9 +8,12 @@ after the colon is accepted too (``udpin://0.0.0.0:14540``).
 The socket is non-blocking and polled by the simulation loop; packets are delayed/dropped
 per direction by the :class:`sitl.faults.FaultInjector` on the simulated clock.
 
-Signing (MAVLink 2): with a key, every outgoing packet is signed and incoming packets
-without a valid signature are rejected by pymavlink, except HEARTBEAT (and RADIO_STATUS),
-as PX4 and ArduPilot accept those unsigned.
+Signing (MAVLink 2): :meth:`MavlinkLink.configure_signing` installs (or clears) the
+vehicle's key; with a key every outgoing packet is signed and an incoming packet without a
+valid signature is rejected unless the flavour's policy accepts it unsigned (which differs:
+PX4 takes unsigned HEARTBEAT and RADIO_STATUS, ArduPilot everything on its first channel).
+Signatures are checked hash first, as the firmware's C library does
+(:mod:`rhtl.mavlink_signing`).
 """
 
 from __future__ import annotations
@@ -23,10 +26,12 @@ import re
 import select
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
+from rhtl.mavlink_signing import use_reference_signature_check
 from sitl.faults import FaultInjector
 
 log = logging.getLogger(__name__)
@@ -72,7 +77,6 @@ class MavlinkLink:
         name: str,
         mavlink_module: ModuleType,
         faults: FaultInjector,
-        signing_key: bytes | None = None,
         link_id: int = 0,
     ) -> None:
         self.url = url
@@ -93,17 +97,9 @@ class MavlinkLink:
         self._poller.register(self._sock, select.POLLIN)
         self.mav = mavlink_module.MAVLink(self, srcSystem=1, srcComponent=1)
         self.mav.robust_parsing = True
-        self.signing = signing_key is not None
-        if signing_key is not None:
-            hb, radio = (
-                mavlink_module.MAVLINK_MSG_ID_HEARTBEAT,
-                mavlink_module.MAVLINK_MSG_ID_RADIO_STATUS,
-            )
-            self.mav.signing.secret_key = signing_key
-            self.mav.signing.link_id = link_id
-            self.mav.signing.timestamp = int((time.time() - _SIGNING_EPOCH_S) * 1e5)
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in (hb, radio)
+        use_reference_signature_check(self.mav)
+        self.link_id = link_id
+        self.signing = False
         self._now_s = 0.0
         self._seq = itertools.count()
         self._out: list[tuple[float, int, bytes]] = []
@@ -111,6 +107,22 @@ class MavlinkLink:
         self.rejected_unsigned = 0
         self.packets_in = 0
         self.packets_out = 0
+
+    def configure_signing(
+        self, key: bytes | None, accept_unsigned: Callable[[int], bool] | None = None
+    ) -> None:
+        """Install ``key`` (None: signing off). ``accept_unsigned(msg_id)`` says which
+        unsigned messages are still accepted."""
+        sig = self.mav.signing
+        self.signing = key is not None
+        sig.secret_key = key
+        sig.sign_outgoing = key is not None
+        sig.link_id = self.link_id
+        now = int((time.time() - _SIGNING_EPOCH_S) * 1e5)
+        sig.timestamp = max(int(sig.timestamp or 0), now)
+        sig.allow_unsigned_callback = (
+            None if accept_unsigned is None else (lambda _mav, msg_id: accept_unsigned(msg_id))
+        )
 
     def fileno(self) -> int:
         return self._sock.fileno()

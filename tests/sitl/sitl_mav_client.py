@@ -18,6 +18,11 @@ TAKEOFF = (4, 2)
 LAND = (4, 6)
 VELOCITY_ONLY = 3527
 VELOCITY_YAW = 2503
+RTL = (4, 5)
+# The outdoor world (a GNSS fix, a usable compass) with the firmware's defaults except the
+# take-off height: for tests of the protocol rather than of a mocap-only set-up
+OUTDOOR_PX4 = ["--gps", "--param", "MIS_TAKEOFF_ALT=1.2"]
+OUTDOOR_ARDUPILOT = ["--gps"]
 
 
 class MavClient:
@@ -74,6 +79,11 @@ class MavClient:
 
     def heartbeat(self, timeout_s: float = 10.0) -> Any:
         return self.wait(lambda: self.latest.get("HEARTBEAT"), timeout_s, "HEARTBEAT")
+
+    def ready_outdoors(self, timeout_s: float = 10.0) -> None:
+        """The filter has aligned and taken the GNSS fix: a home (which needs a global
+        position on both autopilots)."""
+        self.wait(lambda: self.latest.get("HOME_POSITION"), timeout_s, "HOME_POSITION")
 
     @property
     def px4_mode(self) -> tuple[int, int]:

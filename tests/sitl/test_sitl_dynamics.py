@@ -137,11 +137,15 @@ def _simulate(seed: int):
     sim = Simulation(
         load_mission(PAPER_MISSION),
         SitlOptions(
-            mavlink=UdpUrl("udpout", "127.0.0.1", 9), gcs=None, camera=False, seed=seed, speed=None
+            mavlink=UdpUrl("udpout", "127.0.0.1", 9), gcs=None, camera=False, seed=seed,
+            speed=None, gps_fix=True,
         ),
         None,
-    )
+    )  # fmt: skip
     try:
+        for _ in range(300):  # the filter aligns (1 s) and takes the GNSS fix
+            sim.step()
+        assert sim.truth()["estimator"]["aiding"] == "gps"
         sim.core.arm()
         sim.core.takeoff(1.0)
         for _ in range(500):

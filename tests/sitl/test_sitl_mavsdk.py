@@ -1,5 +1,6 @@
 """The SITL with MAVSDK 4.x (native ``mavsdk.asyncio``): connect, health, arm, take off, fly
-a square with offboard velocity set points, land and disarm — over real UDP."""
+a square with offboard velocity set points, land and disarm — over real UDP, outdoors (a
+GNSS fix: MAVSDK's own health checks want a global position and a home)."""
 
 from __future__ import annotations
 
@@ -94,7 +95,7 @@ async def _fly_square(url: str) -> dict:
         return {"start": start, "corners": corners, "end": end, "in_air": await telemetry.in_air()}
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": ["--gps"]}], indirect=True)
 def test_mavsdk_arm_takeoff_offboard_square_land(sitl):
     result = asyncio.run(asyncio.wait_for(_fly_square(sitl.mavlink_client_url), 90.0))
     start = result["start"]

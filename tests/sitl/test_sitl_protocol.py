@@ -1,6 +1,7 @@
-"""MAVLink protocol details over real UDP: ACK for every command (UNSUPPORTED too),
-REQUEST_MESSAGE, SET_MESSAGE_INTERVAL, TIMESYNC, PARAM, geodetic telemetry, signing,
-external-vision estimator timeout, and the ArduPilot flavour (GUIDED + GUID_TIMEOUT)."""
+"""MAVLink protocol details over real UDP, outdoors (a GNSS fix): ACK for every command
+(UNSUPPORTED too), REQUEST_MESSAGE, SET_MESSAGE_INTERVAL, TIMESYNC, PARAM, geodetic
+telemetry, signing, and the ArduPilot flavour (GUIDED + GUID_TIMEOUT). The indoor,
+mocap-only rules are in test_sitl_strict.py."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import math
 import time
 
 import pytest
-from sitl_mav_client import LAND, LOITER, MavClient, SetpointStreamer
+from sitl_mav_client import LOITER, OUTDOOR_ARDUPILOT, OUTDOOR_PX4, MavClient, SetpointStreamer
 
 SPEED = 5.0
 WALL = 1.0 / SPEED
@@ -18,6 +19,7 @@ WALL = 1.0 / SPEED
 def _client(handle, **kw) -> MavClient:
     c = MavClient(handle.pymavlink_url, **kw)
     c.heartbeat(10.0)
+    c.ready_outdoors()
     return c
 
 
@@ -28,7 +30,7 @@ def client(sitl):
     c.close()
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": OUTDOOR_PX4}], indirect=True)
 def test_every_command_is_acknowledged(sitl, client):
     assert client.command(183, 1, 1500) == 3  # DO_SET_SERVO: MAV_RESULT_UNSUPPORTED
     assert client.command(512, 148) == 0  # REQUEST_MESSAGE AUTOPILOT_VERSION: ACCEPTED
@@ -36,12 +38,16 @@ def test_every_command_is_acknowledged(sitl, client):
     assert (
         av.capabilities & 8192 and av.capabilities & 128
     )  # MAVLINK2, SET_POSITION_TARGET_LOCAL_NED
-    assert client.command(512, 9999) == 3  # no such message
-    assert client.command(400, 0) == 0  # disarm while disarmed: accepted, nothing to do
     assert (
-        client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 1
-    )  # takeoff disarmed: TEMP. REJECTED
-    assert client.command(176, 1, 1, 0) == 3  # MANUAL is not emulated: UNSUPPORTED
+        client.command(512, 9999) == 2
+    )  # no such message: DENIED (handle_request_message_command)
+    assert client.command(400, 0) == 0  # disarm while disarmed: accepted, nothing to do
+    assert client.command(176, 1, 4, 4) == 3  # AUTO.MISSION is not emulated: UNSUPPORTED
+    # while disarmed every mode change is accepted (UserModeIntention::change), take-off too
+    assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
+    client.wait(lambda: client.px4_mode == (4, 2), 3.0, "AUTO.TAKEOFF")
+    assert not client.armed and not sitl.truth()["armed"]
+    assert client.command(176, 1, 4, 3) == 0  # back to Hold
     # COMMAND_INT is answered too
     n = len(client.acks)
     client.conn.mav.command_int_send(1, 1, 0, 512, 0, 0, 242, 0, 0, 0, 0, 0, 0)
@@ -57,7 +63,7 @@ def test_every_command_is_acknowledged(sitl, client):
     assert mc.count == 0
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": OUTDOOR_PX4}], indirect=True)
 def test_set_message_interval_and_timesync(sitl, client):
     counts = {"n": 0}
     t_first = client.sim_time_s
@@ -91,7 +97,7 @@ def test_set_message_interval_and_timesync(sitl, client):
     assert abs(ts.tc1 / 1e9 - client.sim_time_s) < 0.5
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": OUTDOOR_PX4}], indirect=True)
 def test_params_and_takeoff_altitude(sitl, client):
     client.conn.mav.param_request_list_send(1, 1)
     pv = client.wait(lambda: client.latest.get("PARAM_VALUE"), 3.0, "PARAM_VALUE")
@@ -120,23 +126,25 @@ def test_params_and_takeoff_altitude(sitl, client):
     assert client.command(21) == 0
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
-def test_px4_takeoff_altitude_is_amsl(sitl, client):
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": OUTDOOR_PX4}], indirect=True)
+def test_px4_takeoff_altitude_is_amsl_and_at_least_mis_takeoff_alt(sitl, client):
     home = client.wait(lambda: client.latest.get("HOME_POSITION"), 5.0, "HOME_POSITION")
     home_amsl_m = home.altitude / 1000.0  # 10 m: the floor of the lab
     assert client.command(400, 1) == 0
-    assert (
-        client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, home_amsl_m - 5.0) == 2
-    )  # below home: DENIED
-    assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, home_amsl_m + 1.5) == 0
+    # below home + MIS_TAKEOFF_ALT (1.2 m): raised to it (Takeoff::set_takeoff_position)
+    n = len(client.texts)
+    assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, home_amsl_m + 0.5) == 0
     client.wait(
-        lambda: client.px4_mode == LOITER and client.altitude_m() > 1.4, 10 * WALL + 5, "1.5 m"
+        lambda: client.px4_mode == LOITER and client.altitude_m() > 1.1, 10 * WALL + 5, "1.2 m"
     )
-    assert client.altitude_m() == pytest.approx(1.5, abs=0.08)
+    assert client.altitude_m() == pytest.approx(1.2, abs=0.08)
+    assert any("minimum takeoff altitude" in t for _, t in client.texts[n:])
 
 
 @pytest.mark.parametrize(
-    "sitl", [{"speed": SPEED, "extra_args": ["--signing-key", "rhtl-test-key"]}], indirect=True
+    "sitl",
+    [{"speed": SPEED, "extra_args": [*OUTDOOR_PX4, "--signing-key", "rhtl-test-key"]}],
+    indirect=True,
 )
 def test_signing_refuses_unsigned_arm(sitl):
     key = hashlib.sha256(b"rhtl-test-key").digest()
@@ -160,62 +168,20 @@ def test_signing_refuses_unsigned_arm(sitl):
         signed.close()
 
 
-@pytest.mark.parametrize("message", ["VISION_POSITION_ESTIMATE", "ODOMETRY"])
-@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": ["--require-ev"]}], indirect=True)
-def test_external_vision_timeout_lands(sitl, client, message):
-    assert client.command(400, 1) == 1  # no position estimate yet: TEMPORARILY_REJECTED
-    stop = {"ev": True, "last_s": 0.0}
-
-    def send_ev():
-        stop["last_s"] = client.sim_time_s
-        lp = client.local_position()
-        x, y, z = (lp.x, lp.y, lp.z) if lp else (0.0, 0.0, 0.0)
-        t_us = int(client.sim_time_s * 1e6)
-        if message == "ODOMETRY":  # MAV_FRAME_LOCAL_FRD (20) pose of MAV_FRAME_BODY_FRD (12)
-            nan9 = [math.nan] * 21
-            client.conn.mav.odometry_send(
-                t_us, 20, 12, x, y, z, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, nan9, nan9
-            )
-        else:
-            client.conn.mav.vision_position_estimate_send(t_us, x, y, z, 0, 0, 0)
-
-    import threading
-
-    def ev_loop():
-        while stop["ev"]:
-            send_ev()
-            time.sleep(0.005)
-
-    th = threading.Thread(target=ev_loop, daemon=True)
-    th.start()
-    try:
-        client.wait(lambda: client.local_position() is not None, 5.0, "LOCAL_POSITION_NED with EV")
-        assert client.command(400, 1) == 0
-        assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
-        client.wait(lambda: client.altitude_m() > 1.1, 10 * WALL + 5, "take-off")
-    finally:
-        stop["ev"] = False
-        th.join(1.0)
-    t_stop = stop["last_s"]  # the (client's view of the) sim time of the last EV message
-    n = len(client.texts)
-    client.wait(
-        lambda: any("vision" in t.lower() for _, t in client.texts[n:]),
-        3 * WALL + 3,
-        "EV failsafe text",
-    )
-    t_fail = next(t for t, txt in client.texts[n:] if "vision" in txt.lower())
-    assert 0.35 <= t_fail - t_stop <= 0.6, (t_stop, t_fail)  # EKF2 EV timeout 400 ms
-    client.wait(lambda: client.px4_mode == LAND, 3 * WALL + 2, "AUTO.LAND")
-    client.wait(lambda: sitl.truth()["on_ground"], 10 * WALL + 5, "landed")
-
-
 MODE_GUIDED, MODE_LAND = 4, 9
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED, "autopilot": "ardupilot"}], indirect=True)
+@pytest.mark.parametrize(
+    "sitl",
+    [{"speed": SPEED, "autopilot": "ardupilot", "extra_args": OUTDOOR_ARDUPILOT}],
+    indirect=True,
+)
 def test_ardupilot_guided_velocity_and_guid_timeout(sitl):
     c = _client(sitl, dialect="ardupilotmega")
     try:
+        assert "LOCAL_POSITION_NED" not in c.latest  # SRn_* = 0: nothing but heartbeats
+        c.conn.mav.request_data_stream_send(1, 1, 0, 20, 1)  # all groups at 20 Hz, as MAVProxy
+        c.wait(lambda: c.local_position() is not None, 3.0, "LOCAL_POSITION_NED once asked for")
         hb = c.latest["HEARTBEAT"]
         assert hb.autopilot == 3 and hb.custom_mode == 0  # ARDUPILOTMEGA, STABILIZE
         assert c.command(400, 1) == 0
@@ -243,7 +209,7 @@ def test_ardupilot_guided_velocity_and_guid_timeout(sitl):
         c.close()
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": OUTDOOR_PX4}], indirect=True)
 def test_px4_velocity_setpoints_outside_offboard_are_ignored(sitl, client):
     assert client.command(400, 1) == 0
     assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
@@ -261,13 +227,15 @@ def test_px4_velocity_setpoints_outside_offboard_are_ignored(sitl, client):
 
 
 @pytest.mark.parametrize(
-    "sitl", [{"speed": SPEED, "extra_args": ["--mavlink-latency-in-ms", "300"]}], indirect=True
+    "sitl",
+    [{"speed": SPEED, "extra_args": [*OUTDOOR_PX4, "--mavlink-latency-in-ms", "300"]}],
+    indirect=True,
 )
 def test_mavlink_fault_injection(sitl, client):
     # 300 ms (simulated) added towards the vehicle: the ACK comes ~0.3 s of sim time later
     client.wait(lambda: client.latest.get("ATTITUDE"), 3.0, "telemetry")
     t_send = client.sim_time_s
-    assert client.command(512, 9999, timeout_s=5.0) == 3
+    assert client.command(512, 9999, timeout_s=5.0) == 2
     # the client knows sim time only from the latest telemetry stamp, so each end of this
     # interval can lag by up to a telemetry period (ATTITUDE at 50 Hz: 20 ms) plus a physics
     # step; without the injected latency the interval is a few tens of ms
@@ -294,7 +262,10 @@ def test_udpin_link_and_gcs_link():
 
     port = free_udp_port()
     with start_sitl(
-        PAPER_MISSION, speed=SPEED, gcs=True, extra_args=["--mavlink", f"udpin:127.0.0.1:{port}"]
+        PAPER_MISSION,
+        speed=SPEED,
+        gcs=True,
+        extra_args=[*OUTDOOR_PX4, "--mavlink", f"udpin:127.0.0.1:{port}"],
     ) as h:
         assert h.ready["mavlink"] == f"udpin:127.0.0.1:{port}"
         api = MavClient(f"udpout:127.0.0.1:{port}")
@@ -304,6 +275,7 @@ def test_udpin_link_and_gcs_link():
             api.conn.mav.heartbeat_send(6, 8, 0, 0, 0)
             api.heartbeat(10.0)
             gcs.heartbeat(10.0)
+            gcs.ready_outdoors()
             assert gcs.command(400, 1) == 0  # armed from the GCS link
             api.wait(lambda: api.armed, 3.0, "armed seen on the API link")
             assert api.command(400, 0) == 0

@@ -1,12 +1,13 @@
-"""The SITL over real UDP with plain pymavlink: PX4-flavour take-off, offboard square,
-landing, offboard rules (refusal without set points, loss → hold after COM_OF_LOSS_T)."""
+"""The SITL over real UDP with plain pymavlink, outdoors (a GNSS fix): PX4-flavour take-off,
+offboard square, landing, offboard rules (refusal without set points; loss after
+COM_OF_LOSS_T → what COM_OBL_RC_ACT says: by default, without RC, Return)."""
 
 from __future__ import annotations
 
 import math
 
 import pytest
-from sitl_mav_client import LAND, LOITER, OFFBOARD, MavClient, SetpointStreamer
+from sitl_mav_client import LAND, LOITER, OFFBOARD, OUTDOOR_PX4, RTL, MavClient, SetpointStreamer
 
 SPEED = 5.0
 WALL = 1.0 / SPEED  # wall seconds per simulated second (for timeouts)
@@ -30,7 +31,7 @@ def _take_off(c: MavClient) -> None:
     c.wait(lambda: c.px4_mode == LOITER, 10 * WALL + 3, "AUTO.LOITER after take-off")
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": OUTDOOR_PX4}], indirect=True)
 def test_heartbeat_is_px4_quadrotor_in_loiter(sitl, client):
     hb = client.latest["HEARTBEAT"]
     assert (hb.type, hb.autopilot) == (2, 12)  # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4
@@ -39,7 +40,7 @@ def test_heartbeat_is_px4_quadrotor_in_loiter(sitl, client):
     assert not client.armed
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": OUTDOOR_PX4}], indirect=True)
 def test_takeoff_offboard_square_and_land(sitl, client):
     _take_off(client)
     start = client.local_position()
@@ -75,15 +76,27 @@ def test_takeoff_offboard_square_and_land(sitl, client):
     assert truth["on_ground"] and not truth["armed"]
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
+@pytest.mark.parametrize("sitl", [{"speed": SPEED, "extra_args": OUTDOOR_PX4}], indirect=True)
 def test_offboard_refused_without_setpoints(sitl, client):
     _take_off(client)
     assert client.set_mode_px4(OFFBOARD) == 1  # MAV_RESULT_TEMPORARILY_REJECTED
     assert client.px4_mode == LOITER
 
 
-@pytest.mark.parametrize("sitl", [{"speed": SPEED}], indirect=True)
-def test_offboard_loss_falls_back_to_hold_after_one_second(sitl, client):
+@pytest.mark.parametrize(
+    ("sitl", "mode", "moving"),
+    [
+        # the firmware's default: Position mode, which needs RC -> NAV_RCL_ACT = Return
+        ({"speed": SPEED, "extra_args": OUTDOOR_PX4}, RTL, True),
+        (
+            {"speed": SPEED, "extra_args": [*OUTDOOR_PX4, "--param", "COM_OBL_RC_ACT=5"]},
+            LOITER,
+            False,
+        ),
+    ],
+    indirect=["sitl"],
+)
+def test_offboard_loss_after_one_second_does_com_obl_rc_act(sitl, client, mode, moving):
     _take_off(client)
     sp = SetpointStreamer(client, rate_hz=20.0 * SPEED).start()
     client.wait(lambda: sp.sent >= 5, 5.0, "set points streaming")
@@ -94,15 +107,17 @@ def test_offboard_loss_falls_back_to_hold_after_one_second(sitl, client):
     t_last = client.sim_time_s
     n = len(client.texts)
     client.wait(
-        lambda: any("offboard" in t.lower() for _, t in client.texts[n:]),
+        lambda: any("failsafe" in t.lower() for _, t in client.texts[n:]),
         3 * WALL + 5,
         "failsafe text",
     )
-    t_fail = next(t for t, txt in client.texts[n:] if "offboard" in txt.lower())
+    t_fail = next(t for t, txt in client.texts[n:] if "failsafe" in txt.lower())
     # COM_OF_LOSS_T = 1.0 s of simulated time (telemetry resolution ~33 ms at 30 Hz)
     assert 0.85 <= t_fail - t_last <= 1.25, (t_last, t_fail)
-    client.wait(lambda: client.px4_mode == LOITER, 2 * WALL + 2, "AUTO.LOITER after loss")
-    # hold: the vehicle brakes and stays put
+    client.wait(lambda: client.px4_mode == mode, 2 * WALL + 2, f"mode {mode} after the loss")
     client.wait_sim_time(client.sim_time_s + 2.0, 2 * WALL + 5)
     lp = client.local_position()
-    assert math.hypot(lp.vx, lp.vy) < 0.1
+    if moving:  # Return climbs towards RTL_RETURN_ALT (60 m): through any lab ceiling
+        assert -lp.z > 3.0, lp
+    else:  # Hold: the vehicle brakes and stays put
+        assert math.hypot(lp.vx, lp.vy) < 0.1 and abs(lp.z + 1.2) < 0.2

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from sitl_mav_client import LOITER, MavClient
+from sitl_mav_client import LOITER, OUTDOOR_PX4, MavClient
 from tests_paths import PAPER_MISSION
 
 from rhtl import keys
@@ -102,7 +102,9 @@ def test_mocap_dropout_window_from_the_control_api(sitl, zsession):
     assert sitl.control({"op": "stats"}, session=zsession)["faults"]["mocap_dropped"] >= 119
 
 
-@pytest.mark.parametrize("sitl", [{"speed": 2.0, "camera": True}], indirect=True)
+@pytest.mark.parametrize(
+    "sitl", [{"speed": 2.0, "camera": True, "extra_args": OUTDOOR_PX4}], indirect=True
+)
 def test_camera_frames_match_the_ground_truth(sitl, zsession):
     floor = Collector(zsession, keys.sim_floor(), FloorTruth.from_bytes)
     frames = Collector(zsession, keys.camera_frame(), CameraFrame.from_bytes)
@@ -114,6 +116,7 @@ def test_camera_frames_match_the_ground_truth(sitl, zsession):
     c = MavClient(sitl.pymavlink_url)
     try:
         c.heartbeat(10.0)
+        c.ready_outdoors()
         assert c.command(400, 1) == 0
         assert c.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
         c.wait(lambda: c.px4_mode == LOITER and c.altitude_m() > 1.15, 20.0, "hover at 1.2 m")

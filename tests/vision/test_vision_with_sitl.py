@@ -22,7 +22,7 @@ from rhtl.mission import load_mission
 from rhtl.zenoh_config import open_session
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sitl"))
-from sitl_mav_client import LOITER, OFFBOARD, MavClient, SetpointStreamer
+from sitl_mav_client import LOITER, OFFBOARD, OUTDOOR_PX4, MavClient, SetpointStreamer
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "paper.toml"
 
@@ -30,7 +30,9 @@ MISSION = Path(__file__).resolve().parents[2] / "missions" / "paper.toml"
 @pytest.mark.slow
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize(
-    "sitl", [{"speed": 1.5, "camera": True, "mission": MISSION}], indirect=True
+    "sitl",
+    [{"speed": 1.5, "camera": True, "mission": MISSION, "extra_args": OUTDOOR_PX4}],
+    indirect=True,
 )
 def test_vision_observations_match_sitl_floor_truth(sitl) -> None:
     mission = load_mission(MISSION)
@@ -75,6 +77,7 @@ def test_vision_observations_match_sitl_floor_truth(sitl) -> None:
         with cond:  # observations flow even on the ground (frames with a pose, no cells)
             assert cond.wait_for(lambda: len(observations) >= 5, timeout=20)
         client.heartbeat(10.0)
+        client.ready_outdoors()
         assert client.command(400, 1) == 0
         assert client.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == 0
         client.wait(lambda: client.px4_mode == LOITER and client.altitude_m() > 1.1, 30.0, "hover")
