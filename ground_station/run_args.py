@@ -116,6 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--signing-key", help="MAVLink 2 signing key (hex or passphrase)")
     ap.add_argument(
+        "--gcs",
+        metavar="URL",
+        help="with --sitl: also send the SITL's GCS link here (udpout:127.0.0.1:14550 for "
+        "QGroundControl); by default nothing is sent to a ground station",
+    )
+    ap.add_argument(
         "--camera-rate",
         type=_positive,
         default=CAMERA_RATE_HZ,
@@ -160,6 +166,7 @@ class RunArgs:
     plot: bool
     quiet: bool
     camera: tuple[str, ...] = ()  # `rhtl camera` options, real flights only
+    gcs: str | None = None  # the SITL's GCS link (with --sitl)
 
 
 def parse_args(argv: list[str]) -> RunArgs:
@@ -227,6 +234,16 @@ def parse_args(argv: list[str]) -> RunArgs:
         raise UsageError("--camera-intrinsics and --camera-size go with --camera SOURCE")
     if ns.signing_key is not None and not ns.signing_key:
         raise UsageError("--signing-key: expected a key (hex or passphrase), got an empty string")
+    if ns.gcs is not None:
+        if not sitl:
+            raise UsageError("--gcs is for the SITL; a real autopilot has its own GCS links")
+        from sitl.mavlink_link import LinkUrlError as UdpUrlError
+        from sitl.mavlink_link import UdpUrl
+
+        try:
+            UdpUrl.parse(ns.gcs, "--gcs")
+        except UdpUrlError as exc:
+            raise UsageError(str(exc)) from None
     if sitl and ns.zenoh_connect:
         raise UsageError(
             "--zenoh-connect is for a real flight (--autopilot URL); the SITL's endpoints are chosen here"
@@ -256,6 +273,7 @@ def parse_args(argv: list[str]) -> RunArgs:
         startup_timeout_s=ns.startup_timeout_s,
         plot=not ns.no_plot,
         quiet=ns.quiet,
+        gcs=ns.gcs,
     )
 
 

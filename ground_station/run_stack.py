@@ -3,7 +3,9 @@
 Design decisions:
 
 * With ``--sitl`` the bundled SITL and the vision process run as child processes
-  (:mod:`rhtl.processes`) on free loopback ports chosen here. Zenoh peers do not
+  (:mod:`rhtl.processes`) on free loopback ports chosen here. The SITL starts with the
+  lab's parameter set (``onboard/params/px4_mocap.params``: a vehicle a lab has
+  configured), and sends nothing to a ground station unless ``--gcs URL`` asks for it. Zenoh peers do not
   route for each other, so every pair gets a direct link: the SITL listens, this process
   listens too and connects to the SITL, the vision process connects to both. On a real
   flight this process listens on ``--zenoh-listen`` and the vision process and the Optitrack
@@ -111,8 +113,14 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
     if args.sitl:
         zport, mport = free_tcp_port(), free_udp_port()
         endpoint = f"tcp/127.0.0.1:{zport}"
+        from onboard.param_sets import param_file
+
         argv = [
             str(mission_path),
+            "--params",
+            str(param_file("px4")),
+            "--gcs",
+            args.gcs or "none",
             "--mavlink",
             f"udpout:127.0.0.1:{mport}",
             "--zenoh-listen",

@@ -2,9 +2,11 @@
 
 A backend hides *how* we talk to the autopilot (pymavlink by default, MAVSDK 4 as an
 alternative) behind the few verbs the flight interface needs: connect, wait until ready
-(heartbeat and health), arm, take off, start offboard control (PX4 OFFBOARD or ArduPilot
-GUIDED, confirmed from the heartbeat), stream velocity setpoints, forward motion-capture
-poses, land and disarm, and a telemetry snapshot.
+(the start sequence of :mod:`onboard.start_sequence`: streams requested, the autopilot's
+estimator reporting a local position, EKF origin and home set), arm, take off, start
+offboard control (PX4 OFFBOARD or ArduPilot GUIDED, confirmed from the heartbeat), stream
+velocity setpoints, forward motion-capture poses, land and disarm, and a telemetry snapshot.
+What differs between PX4 and ArduPilot is the backends' :class:`onboard.dialect.AutopilotDialect`.
 
 Design decisions:
 
@@ -35,10 +37,12 @@ class BackendError(RuntimeError):
 
 @dataclass(frozen=True)
 class HealthRequirement:
-    """What :meth:`FlightBackend.wait_ready` waits for besides a heartbeat."""
+    """What :meth:`FlightBackend.wait_ready` waits for besides a heartbeat. Not "every
+    SYS_STATUS sensor healthy": indoors a GNSS receiver without a fix and a disturbed compass
+    are unhealthy on a vehicle that flies perfectly well on motion capture."""
 
-    sensors_healthy: bool = True  # every present+enabled sensor in SYS_STATUS reports healthy
-    local_position: bool = True  # the autopilot publishes a local position estimate
+    local_position: bool = True  # the autopilot's estimator flags a local position
+    origin: bool = True  # an EKF origin and a home are set (a global position follows)
 
 
 @dataclass(frozen=True)
@@ -54,7 +58,7 @@ class Telemetry:
     landed: bool | None = None  # from EXTENDED_SYS_STATE when available
     pos_ned_m: Vec3 | None = None
     vel_ned_mps: Vec3 | None = None
-    sensors_healthy: bool | None = None
+    sensors_healthy: bool | None = None  # SYS_STATUS, for the record (not a start gate)
     last_heartbeat_s: float | None = None
     status_texts: tuple[str, ...] = field(default_factory=tuple)  # the most recent few
 
@@ -112,7 +116,8 @@ class FlightBackend(Protocol):
     def telemetry(self) -> Telemetry: ...
 
     def send_vision_pose(self, pose: VisionPose) -> None:
-        """Forward an external-vision estimate (VISION_POSITION_ESTIMATE or ODOMETRY)."""
+        """Forward an external-vision estimate as ODOMETRY in the frames the autopilot's
+        dialect accepts (a pose without a velocity yet is not sent)."""
 
     def close(self) -> None: ...
 

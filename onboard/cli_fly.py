@@ -190,9 +190,11 @@ def fly(
     with contextlib.ExitStack() as stack:
         try:
             if args.sitl:
+                from onboard.param_sets import param_file
                 from sitl.testing import start_sitl
 
-                extra = list(args.sitl_arg)
+                # a vehicle the lab has configured (rhtl preflight --fix on a real one)
+                extra = ["--params", str(param_file(args.sitl_autopilot)), *args.sitl_arg]
                 if args.signing_key:
                     extra += ["--signing-key", args.signing_key]
                 handle = start_sitl(

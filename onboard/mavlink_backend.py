@@ -1,45 +1,34 @@
-"""The default autopilot backend: MAVLink 2 over pymavlink, PX4 and ArduPilot dialects.
+"""The default autopilot backend: MAVLink 2 over pymavlink, for PX4 and ArduPilot.
 
 Design decisions:
 
-* One reader thread owns receiving; it keeps the latest heartbeat, SYS_STATUS,
-  EXTENDED_SYS_STATE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, COMMAND_ACKs and
-  STATUSTEXTs. Sends go through one lock. A heartbeat thread sends ours (as a GCS) every
-  clock second, so the autopilot sees a live link (and a ``udpout``/``tcp`` peer learns us).
-* The dialect (PX4 or ArduPilot) is chosen from the autopilot field of its heartbeat.
-  PX4: custom mode ``main << 16 | sub << 24``, offboard = OFFBOARD (6), take-off with
-  NAV_TAKEOFF (PX4 takes param7 as AMSL: home AMSL from GLOBAL_POSITION_INT + height, NaN
-  if unknown), land with NAV_LAND. ArduPilot: GUIDED (4) before arming and take-off
-  (param7 relative height), land with mode LAND (9).
-* Modes are confirmed from the heartbeat, never from a COMMAND_ACK alone.
-* Commands are COMMAND_LONG with COMMAND_ACK, retried with an incremented confirmation;
-  a refusal raises :class:`BackendError` naming the command and MAV_RESULT.
-* Velocity setpoints: SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask 2503
-  (velocity + yaw; position, acceleration and yaw rate ignored).
-* Vision: ODOMETRY (frame LOCAL_FRD, child BODY_FRD, velocity rotated into body FRD,
-  estimator MOCAP) when a velocity is known, else VISION_POSITION_ESTIMATE.
+* Transport, identity, signing, trust and acknowledgements are :class:`onboard.mavlink_port.MavlinkPort`'s;
+  everything the two firmwares do differently is the :class:`onboard.dialect.AutopilotDialect`
+  chosen from the first trusted heartbeat; this class only sequences the verbs.
+* ``wait_ready`` runs the start sequence (:mod:`onboard.start_sequence`): streams requested,
+  the autopilot's estimator reporting a local position, EKF origin and home set and echoed.
+* Modes and arming are confirmed from the heartbeat — a *signed* one when signing is on —
+  never from a COMMAND_ACK alone.
+* Take-off: ArduPilot arms in GUIDED and takes param7 as the height above home; PX4 arms in
+  Hold and takes param7 as AMSL (home altitude from HOME_POSITION). A climb past the
+  requested altitude (PX4 raises a take-off below ``MIS_TAKEOFF_ALT`` to it) is refused:
+  the backend raises and the flight interface lands.
+* Velocity setpoints: SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED (both firmwares accept
+  it), type_mask 2503 (velocity + yaw).
+* Vision: ODOMETRY only, in the dialect's frames (PX4 LOCAL_NED/BODY_FRD, ArduPilot
+  LOCAL_FRD/BODY_FRD), ``estimator_type`` VISION; a pose without a velocity yet is skipped.
 * Signing (MAVLink 2): ``signing_key`` is 32 raw bytes, 64 hex digits, or a passphrase
-  hashed with SHA-256 (as MAVProxy's ``signing setup`` does). Outgoing frames are signed;
-  unsigned incoming frames are dropped except heartbeats.
-* ``tlog_path``: every frame in and out is written as a .tlog (8-byte big-endian Unix
-  microseconds + the raw MAVLink frame) that ``mavlogdump.py`` reads.
-* Every wait is measured on the injected clock.
+  hashed with SHA-256 (as MAVProxy's ``signing setup`` does); the key gets onto the
+  autopilot with ``rhtl signing setup`` (:mod:`onboard.signing_setup`).
 """
 
 from __future__ import annotations
 
-import collections
 import hashlib
 import logging
 import math
-import struct
-import threading
-import time
 from collections.abc import Callable
-from typing import Any
 
-import numpy as np
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from onboard.backend import (
@@ -51,25 +40,16 @@ from onboard.backend import (
     VisionPose,
     disarm_after_landing,
 )
-from rhtl.clock import Clock, ClockClosed, ClockStalled
-from rhtl.frames import quat_to_euler, quat_to_matrix
-from rhtl.links import parse_link_url
+from onboard.dialect import AutopilotDialect
+from onboard.identity import DEFAULT_IDENTITY, MavIdentity
+from onboard.mavlink_port import MavlinkPort
+from onboard.start_sequence import DEFAULT_ORIGIN, GeoPoint, StartReport, StartSequence
+from rhtl.clock import Clock
 
 log = logging.getLogger(__name__)
 
 TYPE_MASK_VELOCITY_YAW = 2503
-MAV_RESULT_NAMES = {v.name: k for k, v in mavlink2.enums["MAV_RESULT"].items()}
-PX4_MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "AUTO.READY": (4, 1),
-    "AUTO.TAKEOFF": (4, 2), "AUTO.LOITER": (4, 3), "AUTO.MISSION": (4, 4), "AUTO.RTL": (4, 5),
-    "AUTO.LAND": (4, 6), "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
-}  # fmt: skip
-ARDUPILOT_MODES: dict[str, int] = {
-    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
-    "CIRCLE": 7, "LAND": 9, "DRIFT": 11, "SPORT": 13, "POSHOLD": 16, "BRAKE": 17,
-    "GUIDED_NOGPS": 20, "SMART_RTL": 21,
-}  # fmt: skip
-OFFBOARD_MODE = {"px4": "OFFBOARD", "ardupilot": "GUIDED"}
+TAKEOFF_OVERSHOOT_M = 0.3
 
 
 def signing_key_bytes(key: str | bytes) -> bytes:
@@ -89,21 +69,6 @@ def signing_key_bytes(key: str | bytes) -> bytes:
     return hashlib.sha256(text.encode("utf-8")).digest()
 
 
-def px4_mode_name(custom_mode: int) -> str:
-    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-    for name, (m, s) in PX4_MODES.items():
-        if m == main and (s == sub or (s == 0 and main != 4)):
-            return name
-    return f"PX4({main},{sub})"
-
-
-def ardupilot_mode_name(custom_mode: int) -> str:
-    for name, n in ARDUPILOT_MODES.items():
-        if n == custom_mode:
-            return name
-    return f"ARDUPILOT({custom_mode})"
-
-
 class MavlinkBackend:
     """:class:`onboard.backend.FlightBackend` over pymavlink."""
 
@@ -113,400 +78,191 @@ class MavlinkBackend:
         clock: Clock,
         signing_key: str | bytes | None = None,
         tlog_path: str | None = None,
-        source_system: int = 255,
-        source_component: int = 190,
+        identity: MavIdentity = DEFAULT_IDENTITY,
+        origin: GeoPoint = DEFAULT_ORIGIN,
     ) -> None:
-        self.spec = parse_link_url(url)
+        key = signing_key_bytes(signing_key) if signing_key is not None else None
+        self.port = MavlinkPort(url, clock, identity, key, tlog_path)
+        self.spec = self.port.spec
         self.clock = clock
-        self._key = signing_key_bytes(signing_key) if signing_key is not None else None
-        self._tlog_path = tlog_path
-        self._src = (source_system, source_component)
-        self._conn: Any = None
-        self._send_lock = threading.Lock()
-        self._tlog_lock = threading.Lock()
-        self._tlog: Any = None
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self._state_lock = threading.Condition()
-        self._target = (1, 1)
-        self._autopilot = "unknown"
-        self._hb: Any = None
-        self._hb_t: float | None = None
-        self._sys_status: Any = None
-        self._ext_state: Any = None
-        self._lpos: Any = None
-        self._lpos_t: float | None = None
-        self._gpos: Any = None
-        self._acks: dict[int, Any] = {}
-        self._texts: collections.deque[str] = collections.deque(maxlen=8)
-        self.rx_count = 0
-        self.tx_count = 0
+        self.origin = origin
+        self.start_report: StartReport | None = None
 
     # ------------------------------------------------------------------ link
     def connect(self, timeout_s: float = 10.0) -> None:
-        if self._conn is not None:
-            return
-        kwargs: dict[str, Any] = dict(
-            source_system=self._src[0], source_component=self._src[1], autoreconnect=True
-        )
-        if self.spec.scheme == "serial":
-            kwargs["baud"] = self.spec.baud
-        try:
-            conn = mavutil.mavlink_connection(self.spec.pymavlink_device(), **kwargs)
-        except OSError as exc:
-            raise BackendError(f"cannot open autopilot link {self.spec}: {exc}") from None
-        # MAVLink 2 from the first byte (signing needs it), without touching the process env
-        conn.mav = mavlink2.MAVLink(conn, srcSystem=self._src[0], srcComponent=self._src[1])
-        conn.mav.robust_parsing = True
-        conn.WIRE_PROTOCOL_VERSION = "2.0"
-        conn.first_byte = False
-        if self._key is not None:
-            conn.setup_signing(
-                self._key, sign_outgoing=True, allow_unsigned_callback=_allow_unsigned_heartbeat
-            )
-        if self._tlog_path:
-            self._tlog = open(self._tlog_path, "wb")  # noqa: SIM115 - closed in close()
-        self._conn = conn
-        for target, name in ((self._reader, "mavlink-rx"), (self._heartbeats, "mavlink-hb")):
-            t = threading.Thread(target=target, name=name, daemon=True)
-            t.start()
-            self._threads.append(t)
-        self._wait(
-            lambda: self._hb is not None,
-            timeout_s,
-            f"a heartbeat from the autopilot on {self.spec}",
-        )
-        log.info("autopilot %s (sys %d comp %d) on %s", self._autopilot, *self._target, self.spec)
+        if self.port.dialect is None or not self.port.connected():
+            self.port.connect(timeout_s)
 
     def close(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=2.0)
-        self._threads.clear()
-        if self._conn is not None:
-            self._conn.close()
-            self._conn = None
-        with self._tlog_lock:
-            if self._tlog is not None:
-                self._tlog.close()
-                self._tlog = None
+        self.port.close()
 
     @property
     def autopilot(self) -> str:
-        return self._autopilot
+        d = self.port.dialect
+        return "unknown" if d is None else d.name
 
-    def _send(self, msg: Any) -> None:
-        conn = self._conn
-        if conn is None:
-            raise BackendError("autopilot link is not connected")
-        with self._send_lock:
-            conn.mav.send(msg)
-            self.tx_count += 1
-        self._log_frame(msg)
+    @property
+    def dialect(self) -> AutopilotDialect:
+        d = self.port.dialect
+        if d is None:
+            raise BackendError("not connected to an autopilot yet")
+        return d
 
-    def _log_frame(self, msg: Any) -> None:
-        if self._tlog is None:
-            return
-        with self._tlog_lock:
-            if self._tlog is not None:
-                self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+    @property
+    def rx_count(self) -> int:
+        return self.port.rx_count
 
-    def _reader(self) -> None:
-        while not self._stop.is_set():
-            conn = self._conn
-            if conn is None:
-                return
-            try:
-                msg = conn.recv_match(blocking=True, timeout=0.05)
-            except (OSError, ValueError) as exc:
-                if self._stop.is_set():
-                    return
-                log.debug("mavlink receive: %s", exc)
-                continue
-            if msg is None:
-                continue
-            if msg.get_type() == "BAD_DATA":
-                continue
-            self._log_frame(msg)
-            self.rx_count += 1
-            self._handle(msg)
-
-    def _heartbeats(self) -> None:
-        try:
-            while not self._stop.is_set():
-                self._send(
-                    mavlink2.MAVLink_heartbeat_message(
-                        mavlink2.MAV_TYPE_GCS,
-                        mavlink2.MAV_AUTOPILOT_INVALID,
-                        0,
-                        0,
-                        mavlink2.MAV_STATE_ACTIVE,
-                        3,
-                    )
-                )
-                self.clock.sleep(1.0)
-        except (ClockClosed, ClockStalled, BackendError, OSError) as exc:
-            if not self._stop.is_set():
-                log.warning("heartbeat sender stopped: %s", exc)
-
-    def _handle(self, msg: Any) -> None:
-        t = self.clock.now_s()
-        kind = msg.get_type()
-        with self._state_lock:
-            if kind == "HEARTBEAT":
-                if (
-                    msg.type == mavlink2.MAV_TYPE_GCS
-                    or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID
-                ):
-                    return
-                if self._hb is None:
-                    self._target = (msg.get_srcSystem(), msg.get_srcComponent())
-                    self._autopilot = {
-                        mavlink2.MAV_AUTOPILOT_PX4: "px4",
-                        mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot",
-                    }.get(msg.autopilot, "unknown")
-                if msg.get_srcSystem() == self._target[0]:
-                    self._hb, self._hb_t = msg, t
-            elif kind == "SYS_STATUS":
-                self._sys_status = msg
-            elif kind == "EXTENDED_SYS_STATE":
-                self._ext_state = msg
-            elif kind == "LOCAL_POSITION_NED":
-                self._lpos, self._lpos_t = msg, t
-            elif kind == "GLOBAL_POSITION_INT":
-                self._gpos = msg
-            elif kind == "COMMAND_ACK":
-                self._acks[msg.command] = msg
-            elif kind == "STATUSTEXT":
-                text = (
-                    msg.text
-                    if isinstance(msg.text, str)
-                    else bytes(msg.text).decode("utf-8", "replace")
-                )
-                self._texts.append(text.rstrip("\x00"))
-                log.info("autopilot says: %s", text)
-            else:
-                return
-            self._state_lock.notify_all()
-
-    # ------------------------------------------------------------------ waiting
-    def _wait(self, pred: Callable[[], bool], timeout_s: float, what: str) -> None:
-        deadline = self.clock.now_s() + timeout_s
-        while True:
-            with self._state_lock:
-                if pred():
-                    return
-            if self.clock.now_s() >= deadline:
-                raise BackendError(f"timed out after {timeout_s:.1f} s waiting for {what}")
-            self.clock.sleep(0.02)
+    @property
+    def tx_count(self) -> int:
+        return self.port.tx_count
 
     # ------------------------------------------------------------------ state
     def _mode_name(self) -> str:
-        if self._hb is None:
+        hb = self.port.heartbeat()
+        if hb is None or self.port.dialect is None:
             return "UNKNOWN"
-        if self._autopilot == "ardupilot":
-            return ardupilot_mode_name(self._hb.custom_mode)
-        return px4_mode_name(self._hb.custom_mode)
+        return self.port.dialect.mode_name(int(hb[0].custom_mode))
 
     def _armed(self) -> bool:
-        return bool(
-            self._hb is not None and self._hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        )
-
-    def _sensors_healthy(self) -> bool | None:
-        s = self._sys_status
-        if s is None:
-            return None
-        wanted = s.onboard_control_sensors_present & s.onboard_control_sensors_enabled
-        return (wanted & ~s.onboard_control_sensors_health) == 0
+        hb = self.port.heartbeat()
+        return bool(hb is not None and hb[0].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
 
     def _height_m(self) -> float | None:
-        return None if self._lpos is None else -float(self._lpos.z)
+        lp = self.port.latest("LOCAL_POSITION_NED")
+        return None if lp is None else -float(lp.z)
 
     def telemetry(self) -> Telemetry:
-        t = self.clock.now_s()
-        with self._state_lock:
-            lp = self._lpos
-            landed = None
-            if self._ext_state is not None and self._ext_state.landed_state != 0:
-                landed = self._ext_state.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
-            mode = self._mode_name()
-            return Telemetry(
-                t_s=t,
-                connected=self._hb_t is not None and t - self._hb_t <= 3.0,
-                autopilot=self._autopilot,
-                armed=self._armed(),
-                mode=mode,
-                offboard=mode == OFFBOARD_MODE.get(self._autopilot, "OFFBOARD"),
-                landed=landed,
-                pos_ned_m=None if lp is None else (float(lp.x), float(lp.y), float(lp.z)),
-                vel_ned_mps=None if lp is None else (float(lp.vx), float(lp.vy), float(lp.vz)),
-                sensors_healthy=self._sensors_healthy(),
-                last_heartbeat_s=self._hb_t,
-                status_texts=tuple(self._texts),
-            )
+        port = self.port
+        hb = port.heartbeat()
+        lp = port.latest("LOCAL_POSITION_NED")
+        ext = port.latest("EXTENDED_SYS_STATE")
+        sst = port.latest("SYS_STATUS")
+        landed = None
+        if ext is not None and ext.landed_state != 0:
+            landed = ext.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+        healthy = None
+        if sst is not None:
+            wanted = sst.onboard_control_sensors_present & sst.onboard_control_sensors_enabled
+            healthy = (wanted & ~sst.onboard_control_sensors_health) == 0
+        mode = self._mode_name()
+        d = port.dialect
+        return Telemetry(
+            t_s=self.clock.now_s(),
+            connected=port.connected(),
+            autopilot=self.autopilot,
+            armed=self._armed(),
+            mode=mode,
+            offboard=d is not None and mode == d.offboard_mode,
+            landed=landed,
+            pos_ned_m=None if lp is None else (float(lp.x), float(lp.y), float(lp.z)),
+            vel_ned_mps=None if lp is None else (float(lp.vx), float(lp.vy), float(lp.vz)),
+            sensors_healthy=healthy,
+            last_heartbeat_s=None if hb is None else hb[1],
+            status_texts=tuple(port.last_texts(8)),
+        )
 
     def wait_ready(
         self, health: HealthRequirement = DEFAULT_HEALTH, timeout_s: float = 20.0
     ) -> Telemetry:
         self.connect(timeout_s)
-
-        def ready() -> bool:
-            if self._hb is None:
-                return False
-            if health.sensors_healthy and not self._sensors_healthy():
-                return False
-            return not (
-                health.local_position
-                and (self._lpos_t is None or self.clock.now_s() - self._lpos_t > 1.0)
-            )
-
-        try:
-            self._wait(ready, timeout_s, "autopilot health (sensors healthy and a local position)")
-        except BackendError as exc:
-            raise BackendError(f"{exc}; last status: {list(self._texts)[-3:]}") from None
+        seq = StartSequence(self.port, self.dialect, self.origin)
+        self.start_report = seq.run(health, timeout_s)
         return self.telemetry()
 
     # ------------------------------------------------------------------ commands
-    def _command(
-        self, command: int, params: tuple[float, ...], timeout_s: float = 3.0, what: str = ""
-    ) -> None:
-        name = what or mavlink2.enums["MAV_CMD"][command].name
-        p = (list(params) + [0.0] * 7)[:7]
-        for confirmation in range(3):
-            with self._state_lock:
-                self._acks.pop(command, None)
-            self._send(
-                mavlink2.MAVLink_command_long_message(*self._target, command, confirmation, *p)
-            )
-            deadline = self.clock.now_s() + timeout_s / 3.0
-            while self.clock.now_s() < deadline:
-                with self._state_lock:
-                    ack = self._acks.get(command)
-                if ack is not None and ack.result == mavlink2.MAV_RESULT_IN_PROGRESS:
-                    deadline = self.clock.now_s() + timeout_s
-                    with self._state_lock:
-                        self._acks.pop(command, None)
-                elif ack is not None:
-                    if ack.result == mavlink2.MAV_RESULT_ACCEPTED:
-                        return
-                    result = (
-                        mavlink2.enums["MAV_RESULT"][ack.result].name
-                        if ack.result in mavlink2.enums["MAV_RESULT"]
-                        else ack.result
-                    )
-                    texts = f" ({self._texts[-1]})" if self._texts else ""
-                    raise BackendError(f"{name} refused by the autopilot: {result}{texts}")
-                self.clock.sleep(0.01)
-        raise BackendError(f"{name}: no COMMAND_ACK from the autopilot after 3 tries")
+    def _wait(self, pred: Callable[[], bool], timeout_s: float, what: str) -> None:
+        self.port.wait(pred, timeout_s, what)
 
     def set_mode(self, mode: str, timeout_s: float = 5.0) -> None:
-        if self._autopilot == "ardupilot":
-            if mode not in ARDUPILOT_MODES:
-                raise BackendError(
-                    f"unknown ArduPilot mode {mode!r} (known: {', '.join(ARDUPILOT_MODES)})"
-                )
-            main, sub = ARDUPILOT_MODES[mode], 0
-        else:
-            if mode not in PX4_MODES:
-                raise BackendError(f"unknown PX4 mode {mode!r} (known: {', '.join(PX4_MODES)})")
-            main, sub = PX4_MODES[mode]
-        flag = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        self._command(mavlink2.MAV_CMD_DO_SET_MODE, (flag, main, sub), what=f"DO_SET_MODE {mode}")
+        d = self.dialect
+        try:
+            params = d.set_mode_params(mode)
+        except KeyError:
+            raise BackendError(
+                f"unknown {d.name} mode {mode!r} (known: {', '.join(d.modes())})"
+            ) from None
+        self.port.command(mavlink2.MAV_CMD_DO_SET_MODE, params, what=f"DO_SET_MODE {mode}")
         self._wait(
             lambda: self._mode_name() == mode, timeout_s, f"the heartbeat to report mode {mode}"
         )
 
     def arm(self, timeout_s: float = 5.0) -> None:
-        if self._autopilot == "ardupilot" and self._mode_name() != "GUIDED":
-            self.set_mode("GUIDED", timeout_s)  # ArduCopter takes off only in GUIDED
-        self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="ARM")
+        mode = self.dialect.arm_mode()
+        if mode is not None and self._mode_name() != mode:
+            self.set_mode(mode, timeout_s)
+        self.port.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="ARM")
         self._wait(self._armed, timeout_s, "the heartbeat to report armed")
 
     def disarm(self, timeout_s: float = 5.0) -> None:
         if not self._armed():
             return
-        self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), what="DISARM")
+        self.port.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), what="DISARM")
         self._wait(lambda: not self._armed(), timeout_s, "the heartbeat to report disarmed")
 
     def take_off(self, altitude_m: float, timeout_s: float = 20.0) -> None:
-        if self._autopilot == "ardupilot":
-            param7 = altitude_m
-        else:
-            g = self._gpos
-            param7 = (g.alt - g.relative_alt) / 1000.0 + altitude_m if g is not None else math.nan
+        home = self.port.latest("HOME_POSITION")
+        home_alt = None if home is None else home.altitude / 1000.0
+        param7 = self.dialect.takeoff_param7(altitude_m, home_alt)
         nan = math.nan
-        self._command(
+        self.port.command(
             mavlink2.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, nan, nan, nan, param7), what="NAV_TAKEOFF"
         )
+        too_high = altitude_m + TAKEOFF_OVERSHOOT_M
 
         def high_enough() -> bool:
             h = self._height_m()
+            if h is not None and h > too_high:
+                raise BackendError(
+                    f"the vehicle climbs past {too_high:.2f} m on a take-off to {altitude_m:.2f} m "
+                    "(PX4: MIS_TAKEOFF_ALT above the mission altitude? rhtl preflight)"
+                )
             return h is not None and h >= altitude_m - 0.12
 
         self._wait(high_enough, timeout_s, f"the vehicle to climb to {altitude_m:.2f} m")
+        # the climb may carry on a little: make sure it stops under the limit
+        end = self.clock.now_s() + 1.0
+        while self.clock.now_s() < end:
+            high_enough()
+            self.clock.sleep(0.05)
 
     def start_offboard(self, timeout_s: float = 5.0) -> None:
-        mode = OFFBOARD_MODE.get(self._autopilot, "OFFBOARD")
+        mode = self.dialect.offboard_mode
         if self._mode_name() != mode:
             self.set_mode(mode, timeout_s)
 
     def land(self, timeout_s: float = 30.0) -> None:
-        if self._autopilot == "ardupilot":
-            self.set_mode("LAND")
+        mode = self.dialect.land_mode()
+        if mode is not None:
+            self.set_mode(mode)
         else:
-            self._command(
-                mavlink2.MAV_CMD_NAV_LAND,
-                (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan),
-                what="NAV_LAND",
+            nan = math.nan
+            self.port.command(
+                mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan), what="NAV_LAND"
             )
 
         def on_ground() -> bool:
             if not self._armed():
                 return True
-            if self._ext_state is not None:  # the autopilot says when it has landed
-                return bool(self._ext_state.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND)
-            h = self._height_m()
-            return h is not None and h < 0.05 and abs(self._lpos.vz) < 0.05
+            ext = self.port.latest("EXTENDED_SYS_STATE")
+            if ext is not None:  # the autopilot says when it has landed
+                return bool(ext.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND)
+            lp = self.port.latest("LOCAL_POSITION_NED")
+            return lp is not None and -lp.z < 0.05 and abs(lp.vz) < 0.05
 
         self._wait(on_ground, timeout_s, "the vehicle to land")
         disarm_after_landing(self.disarm, self.clock)
 
     def set_velocity(self, vel_ned_mps: Vec3, yaw_ned_rad: float) -> None:
         vn, ve, vd = (float(v) for v in vel_ned_mps)
-        self._send(
+        self.port.send(
             mavlink2.MAVLink_set_position_target_local_ned_message(
-                int(self.clock.now_s() * 1000) & 0xFFFFFFFF, *self._target, mavlink2.MAV_FRAME_LOCAL_NED,
+                int(self.clock.now_s() * 1000) & 0xFFFFFFFF, *self.port.target, mavlink2.MAV_FRAME_LOCAL_NED,
                 TYPE_MASK_VELOCITY_YAW, 0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, float(yaw_ned_rad), 0.0,
             )
         )  # fmt: skip
 
     def send_vision_pose(self, pose: VisionPose) -> None:
-        x, y, z = pose.pos_ned_m
-        pv, av, vv = pose.pos_std_m**2, (0.02) ** 2, pose.vel_std_mps**2
-        pose_cov = [0.0] * 21
-        for i, var in zip((0, 6, 11, 15, 18, 20), (pv, pv, pv, av, av, av), strict=True):
-            pose_cov[i] = var
-        if pose.vel_ned_mps is None:
-            roll, pitch, yaw = quat_to_euler(pose.quat_ned_frd_wxyz)
-            self._send(mavlink2.MAVLink_vision_position_estimate_message(
-                pose.t_usec, x, y, z, roll, pitch, yaw, pose_cov, pose.reset_counter))  # fmt: skip
+        d = self.port.dialect
+        if d is None or pose.vel_ned_mps is None:
             return
-        r_ned_frd = quat_to_matrix(pose.quat_ned_frd_wxyz)
-        v_body = r_ned_frd.T @ np.asarray(pose.vel_ned_mps, dtype=float)
-        vel_cov = [0.0] * 21
-        for i in (0, 6, 11):
-            vel_cov[i] = vv
-        for i in (15, 18, 20):
-            vel_cov[i] = math.nan  # angular rates unknown
-        self._send(
-            mavlink2.MAVLink_odometry_message(
-                pose.t_usec, mavlink2.MAV_FRAME_LOCAL_FRD, mavlink2.MAV_FRAME_BODY_FRD, x, y, z,
-                list(pose.quat_ned_frd_wxyz), *map(float, v_body), math.nan, math.nan, math.nan,
-                pose_cov, vel_cov, pose.reset_counter, mavlink2.MAV_ESTIMATOR_TYPE_MOCAP, 100,
-            )
-        )  # fmt: skip
-
-
-def _allow_unsigned_heartbeat(mav: Any, msg_id: int) -> bool:
-    return msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+        self.port.send_named("ODOMETRY", d.odometry(pose))

@@ -11,9 +11,18 @@ Design decisions:
   timed on the injected clock, like the pymavlink backend.
 * Modes are confirmed from the flight mode MAVSDK decodes from the heartbeat, not from
   ``Offboard.is_active`` (MAVSDK's own flag only says that it *asked* for offboard).
-* Take-off uses ``Action.set_takeoff_altitude`` + ``Action.takeoff`` (MAVSDK computes the
-  AMSL altitude PX4 wants); land ``Action.land``. Vision goes out as
-  ``Mocap.set_vision_position_estimate``.
+* Take-off uses ``Action.set_takeoff_altitude`` (which writes PX4's ``MIS_TAKEOFF_ALT``) +
+  ``Action.takeoff``; land ``Action.land``.
+* The start sequence is the pymavlink backend's (:mod:`onboard.start_sequence`: streams,
+  the estimator's flags, EKF origin, home), sent and read through MAVSDK's MavlinkDirect
+  plugin (:class:`_DirectPort`), and vision goes out the same way, as the PX4 dialect's
+  ODOMETRY (``Mocap.set_vision_position_estimate`` is VISION_POSITION_ESTIMATE without a
+  velocity). JSON has no NaN: a NaN field is sent as ``null``, which libmav decodes as NaN.
+* PX4 only. Its Action/Offboard/Telemetry plugins speak PX4's modes; on ArduPilot
+  ``connect`` raises a :class:`onboard.backend.BackendError` saying to use the pymavlink
+  backend.
+* rhtl's own identity (:class:`onboard.identity.MavIdentity`) through
+  ``Configuration.create_manual``, never MAVSDK's 245/190 ground-station default.
 * MAVSDK's Python API does not expose MAVLink 2 signing; use the pymavlink backend for a
   signed link.
 """
@@ -21,13 +30,17 @@ Design decisions:
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import math
 import threading
 from collections.abc import Callable, Coroutine
 from concurrent.futures import Future
 from dataclasses import replace
+from types import SimpleNamespace
 from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
 
 from onboard.backend import (
     DEFAULT_HEALTH,
@@ -38,8 +51,11 @@ from onboard.backend import (
     VisionPose,
     disarm_after_landing,
 )
+from onboard.dialect import AutopilotDialect
+from onboard.identity import DEFAULT_IDENTITY, MavIdentity
+from onboard.px4_dialect import Px4Dialect
+from onboard.start_sequence import DEFAULT_ORIGIN, GeoPoint, StartReport, StartSequence
 from rhtl.clock import Clock
-from rhtl.frames import quat_to_euler
 from rhtl.links import parse_link_url
 
 log = logging.getLogger(__name__)
@@ -52,13 +68,103 @@ _MODE_NAMES = {
 }
 
 
-class MavsdkBackend:
-    """:class:`onboard.backend.FlightBackend` over MAVSDK 4's asyncio API."""
+_WATCHED = ("ESTIMATOR_STATUS", "GPS_GLOBAL_ORIGIN", "HOME_POSITION", "LOCAL_POSITION_NED",
+            "STATUSTEXT")  # fmt: skip
 
-    def __init__(self, url: str, clock: Clock, call_timeout_s: float = 10.0) -> None:
+
+def _json_fields(fields: dict[str, Any]) -> str:
+    def clean(v: Any) -> Any:
+        if isinstance(v, float) and math.isnan(v):
+            return None
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        return v
+
+    return json.dumps({k: clean(v) for k, v in fields.items()})
+
+
+class _DirectPort:
+    """The :class:`onboard.start_sequence.Port` of a MAVSDK system, over MavlinkDirect."""
+
+    def __init__(self, backend: MavsdkBackend, direct: Any, identity: MavIdentity) -> None:
+        self.clock = backend.clock
+        self.target = (1, 1)
+        self._backend = backend
+        self._direct = direct
+        self._identity = identity
+        self._latest: dict[str, tuple[Any, float]] = {}
+        self._texts: list[str] = []
+        self._lock = threading.Lock()
+
+    def on_message(self, msg: Any) -> None:
+        fields = SimpleNamespace(**json.loads(msg.fields_json))
+        with self._lock:
+            self._latest[msg.message_name] = (fields, self.clock.now_s())
+            if msg.message_name == "STATUSTEXT":
+                self._texts = [*self._texts[-15:], str(getattr(fields, "text", ""))]
+
+    def latest(self, kind: str, max_age_s: float = math.inf) -> Any:
+        with self._lock:
+            got = self._latest.get(kind)
+        if got is None or self.clock.now_s() - got[1] > max_age_s:
+            return None
+        return got[0]
+
+    def last_texts(self, n: int = 3) -> list[str]:
+        with self._lock:
+            return self._texts[-n:]
+
+    def _message(self, name: str, fields: dict[str, Any]) -> Any:
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        i = self._identity
+        return MavlinkMessage(name, i.sysid, i.compid, *self.target, _json_fields(fields))
+
+    def send_named(self, name: str, fields: dict[str, Any]) -> None:
+        self._backend._fire(self._direct.send_message(self._message(name, fields)))
+
+    def command_result(
+        self, command: int, params: tuple[float, ...], timeout_s: float = 3.0
+    ) -> int | None:
+        p = (list(params) + [0.0] * 7)[:7]
+        fields = {"target_system": self.target[0], "target_component": self.target[1],
+                  "command": command, "confirmation": 0,
+                  **{f"param{i + 1}": float(v) for i, v in enumerate(p)}}  # fmt: skip
+        try:
+            ack = self._backend._run(
+                self._direct.send_command(self._message("COMMAND_LONG", fields)),
+                f"command {command}",
+            )
+        except BackendError:
+            return None
+        doc = json.loads(ack.fields_json or "{}")
+        return int(doc["result"]) if "result" in doc else None
+
+    def request_interval(self, kind: str, rate_hz: float) -> int | None:
+        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{kind}")
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        return self.command_result(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us, 0.0))
+
+
+class MavsdkBackend:
+    """:class:`onboard.backend.FlightBackend` over MAVSDK 4's asyncio API (PX4 only)."""
+
+    def __init__(
+        self,
+        url: str,
+        clock: Clock,
+        call_timeout_s: float = 10.0,
+        identity: MavIdentity = DEFAULT_IDENTITY,
+        origin: GeoPoint = DEFAULT_ORIGIN,
+    ) -> None:
         self.spec = parse_link_url(url)
         self.clock = clock
         self.call_timeout_s = call_timeout_s
+        self.identity = identity
+        self.origin = origin
+        self.dialect: AutopilotDialect = Px4Dialect()
+        self.start_report: StartReport | None = None
+        self._port: _DirectPort | None = None
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(
             target=self._loop.run_forever, name="mavsdk-loop", daemon=True
@@ -68,13 +174,13 @@ class MavsdkBackend:
         self._action: Any = None
         self._offboard: Any = None
         self._telemetry: Any = None
-        self._mocap: Any = None
         self._snap = Telemetry(t_s=0.0, connected=False)
         self._lock = threading.Lock()
         self._poller: Future[None] | None = None
         self._stop = threading.Event()
         self._offboard_started = False
         self._pending: set[Future[Any]] = set()
+        self._watchers: list[Future[None]] = []
 
     # ------------------------------------------------------------------ plumbing
     def _run(self, coro: Coroutine[Any, Any, Any], what: str) -> Any:
@@ -110,16 +216,17 @@ class MavsdkBackend:
     def connect(self, timeout_s: float = 10.0) -> None:
         if self._system is not None:
             return
-        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+        from mavsdk.asyncio import Configuration, Mavsdk
         from mavsdk.asyncio.plugins.action import ActionAsync
-        from mavsdk.asyncio.plugins.mocap import MocapAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         self._thread.start()
 
         async def open_link() -> Any:
-            config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+            i = self.identity
+            config = Configuration.create_manual(i.sysid, i.compid, True)
             self._mavsdk = Mavsdk(config)
             await self._mavsdk.add_any_connection(self.spec.mavsdk_url())
             return await self._mavsdk.first_autopilot(timeout_s=timeout_s)
@@ -137,9 +244,30 @@ class MavsdkBackend:
         self._action = ActionAsync(system)
         self._offboard = OffboardAsync(system)
         self._telemetry = TelemetryAsync(system)
-        self._mocap = MocapAsync(system)
+        direct = MavlinkDirectAsync(system)
+        self._port = _DirectPort(self, direct, self.identity)
+        for name in _WATCHED:
+            self._watchers.append(
+                asyncio.run_coroutine_threadsafe(self._watch(direct, name), self._loop)
+            )
         self._poller = asyncio.run_coroutine_threadsafe(self._poll(), self._loop)
         self._wait(lambda s: s.connected, timeout_s, f"telemetry from the autopilot on {self.spec}")
+        if self._snap.autopilot != "px4":
+            raise BackendError(
+                f"the MAVSDK backend flies PX4 only (its plugins speak PX4's modes); the autopilot "
+                f"on {self.spec} is {self._snap.autopilot}: use --backend pymavlink"
+            )
+
+    async def _watch(self, direct: Any, name: str) -> None:
+        port = self._port
+        assert port is not None
+        try:
+            async for msg in direct.subscribe_message(name):
+                if self._stop.is_set():
+                    return
+                port.on_message(msg)
+        except Exception as exc:  # the link is closing
+            log.debug("mavsdk watch %s: %s", name, exc)
 
     async def _poll(self) -> None:
         tel = self._telemetry
@@ -177,6 +305,8 @@ class MavsdkBackend:
 
     def close(self) -> None:
         self._stop.set()
+        for w in self._watchers:
+            w.cancel()
         if self._poller is not None:
             try:
                 self._poller.result(timeout=2.0)
@@ -198,10 +328,11 @@ class MavsdkBackend:
         self, health: HealthRequirement = DEFAULT_HEALTH, timeout_s: float = 20.0
     ) -> Telemetry:
         self.connect(timeout_s)
-        return self._wait(
-            lambda s: s.connected and (not health.sensors_healthy or bool(s.sensors_healthy)),
-            timeout_s, "autopilot health (local position ok and armable)",
-        )  # fmt: skip
+        assert self._port is not None
+        self.start_report = StartSequence(self._port, self.dialect, self.origin).run(
+            health, timeout_s
+        )
+        return self.telemetry()
 
     def arm(self, timeout_s: float = 5.0) -> None:
         self._run(self._action.arm(), "arm")
@@ -252,16 +383,6 @@ class MavsdkBackend:
         disarm_after_landing(self.disarm, self.clock)
 
     def send_vision_pose(self, pose: VisionPose) -> None:
-        from mavsdk.asyncio.plugins.mocap import (
-            AngleBody,
-            Covariance,
-            PositionBody,
-            VisionPositionEstimate,
-        )
-
-        roll, pitch, yaw = quat_to_euler(pose.quat_ned_frd_wxyz)
-        est = VisionPositionEstimate(
-            pose.t_usec, PositionBody(*map(float, pose.pos_ned_m)), AngleBody(roll, pitch, yaw),
-            Covariance([math.nan]), pose.reset_counter,
-        )  # fmt: skip
-        self._fire(self._mocap.set_vision_position_estimate(est))
+        if self._port is None or pose.vel_ned_mps is None:
+            return
+        self._port.send_named("ODOMETRY", self.dialect.odometry(pose))

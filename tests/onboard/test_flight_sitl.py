@@ -1,6 +1,7 @@
 """The flight interface against the bundled SITL over real MAVLink/UDP and zenoh:
 PX4 and ArduPilot flavours, the MAVSDK backend, mocap dropout, geocage, signing, and
-``rhtl fly`` end to end. Every test starts its own SITL on free ports and stops it."""
+``rhtl fly`` end to end. Every test starts its own SITL on free ports and stops it, indoors
+and configured as a lab configures its vehicle (the shipped mocap parameter set)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ import pytest
 from onboard.backend import BackendError
 from onboard.flight_interface import FlightAborted, FlightInterface
 from onboard.mavlink_backend import MavlinkBackend
-from onboard.mocap_forwarder import MocapSubscriber
+from onboard.mocap_forwarder import MocapForwarder, MocapSubscriber
+from onboard.param_sets import param_file
 from onboard.safety import State
 from rhtl import keys
 from rhtl.clock_source import follow_sim_clock
@@ -36,7 +38,7 @@ MISSION = load_mission(MISSION_PATH)
 SPEED = 2.0  # slow enough that a loaded 2-core CI box does not starve the 100 ms mocap watchdog
 KEY = "rhtl-test-signing-passphrase"
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
 
 def serious(failsafes: tuple[dict[str, Any], ...]) -> list[dict[str, Any]]:
@@ -57,9 +59,12 @@ class Stack:
 
 
 @contextlib.contextmanager
-def sitl_stack(autopilot: str = "px4", extra: tuple[str, ...] = ()) -> Iterator[Stack]:
+def sitl_stack(
+    autopilot: str = "px4", extra: tuple[str, ...] = (), lab: bool = True
+) -> Iterator[Stack]:
+    args = ["--params", str(param_file(autopilot))] if lab else []
     handle = start_sitl(
-        MISSION_PATH, speed=SPEED, autopilot=autopilot, extra_args=extra, timeout_s=30
+        MISSION_PATH, speed=SPEED, autopilot=autopilot, extra_args=[*args, *extra], timeout_s=30
     )
     try:
         session = open_session(connect=[handle.zenoh_endpoint])
@@ -191,12 +196,13 @@ def test_ardupilot_flavour_flies_in_guided() -> None:
 
 
 def test_forwarded_mocap_feeds_an_estimator_that_requires_external_vision() -> None:
-    with sitl_stack("px4", extra=("--require-ev",)) as st:
+    with sitl_stack("px4") as st:
         # without forwarding the estimator has no position: the interface refuses to arm
         silent = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
         fi = interface(st, silent, forward_mocap=False, ready_timeout_s=4.0)
-        with pytest.raises(FlightAborted, match="health"):
+        with pytest.raises(FlightAborted, match="estimator to report a local position"):
             fi.take_off()
+        assert not st.handle.truth()["armed"]
         silent.close()
         backend = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
         with airborne(st, backend) as fi:
@@ -301,7 +307,7 @@ def test_geocage_lands_a_vehicle_outside_the_grid() -> None:
     with sitl_stack("px4") as st:
         backend = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
         poses = ShiftedPoses(st.poses, shift_m=8.0)  # 3.9 m + 8 m > 6.6 m + 0.3 m margin
-        with airborne(st, backend, pose_source=poses, forward_mocap=False) as fi:
+        with airborne(st, backend, pose_source=poses) as fi:
             poses.armed.set()
             with pytest.raises(FlightAborted, match="outside the geocage"):
                 fi.hold(5.0)
@@ -312,17 +318,21 @@ def test_geocage_lands_a_vehicle_outside_the_grid() -> None:
 def test_signed_link_works_and_unsigned_is_refused() -> None:
     with sitl_stack("px4", extra=("--signing-key", KEY)) as st:
         signed = MavlinkBackend(st.handle.mavlink_client_url, st.clock, signing_key=KEY)
+        forwarder = MocapForwarder(signed, st.poses, st.clock)
         try:
+            signed.connect()
+            forwarder.start()
             signed.wait_ready()
             signed.arm()
             assert signed.telemetry().armed
             signed.disarm()
             assert not signed.telemetry().armed
         finally:
+            forwarder.stop()
             signed.close()
         unsigned = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
         try:
-            unsigned.wait_ready()  # heartbeats and (signed) telemetry still arrive
+            unsigned.connect()  # heartbeats and (signed) telemetry still arrive
             with pytest.raises(BackendError, match="ARM"):
                 unsigned.arm(timeout_s=2.0)
             assert not st.handle.truth()["armed"]

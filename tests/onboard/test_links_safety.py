@@ -148,7 +148,11 @@ def test_leaving_offboard_lands() -> None:
 def test_signing_keys_and_mode_decoding() -> None:
     import hashlib
 
-    from onboard.mavlink_backend import ardupilot_mode_name, px4_mode_name, signing_key_bytes
+    from onboard.ardupilot_dialect import ArduPilotDialect
+    from onboard.mavlink_backend import signing_key_bytes
+    from onboard.px4_dialect import Px4Dialect
+
+    px4_mode_name, ardupilot_mode_name = Px4Dialect().mode_name, ArduPilotDialect().mode_name
 
     assert signing_key_bytes("ab" * 32) == bytes.fromhex("ab" * 32)
     assert signing_key_bytes("my passphrase") == hashlib.sha256(b"my passphrase").digest()

@@ -1,0 +1,418 @@
+"""One MAVLink 2 link to one autopilot over pymavlink: identity, signing, trust, commands,
+parameters, message intervals, the latest message of each kind.
+
+This is the transport under :class:`onboard.mavlink_backend.MavlinkBackend`, ``rhtl
+preflight`` and ``rhtl signing setup``; it knows no flight logic.
+
+Design decisions:
+
+* rhtl's own identity (:class:`onboard.identity.MavIdentity`) in every frame and in its 1 Hz
+  heartbeat (clock seconds), never QGroundControl's.
+* Trust. The autopilot is the first component whose heartbeat names a real autopilot (not a
+  GCS, not an onboard controller). With a signing key, only *signed* heartbeats count — for
+  the link's liveness, the mode and the armed flag; unsigned ones are counted and ignored
+  (PX4 and ArduPilot both pass unsigned heartbeats through, so the check has to be ours);
+  every other unsigned message is dropped by the parser. Signatures are checked hash first
+  (:mod:`rhtl.mavlink_signing`).
+* A COMMAND_ACK is ours only when it comes from the autopilot and is addressed to our
+  (system, component), or carries no address at all (old firmware); with QGroundControl on
+  the same link its acknowledgements are not taken for ours.
+* Commands are COMMAND_LONG, retried with an incremented confirmation; IN_PROGRESS extends
+  the wait. :meth:`command` raises :class:`onboard.backend.BackendError` naming the command
+  and the MAV_RESULT; :meth:`command_result` returns the result.
+* Parameters: PARAM_REQUEST_READ / PARAM_SET confirmed by the PARAM_VALUE echo; INT32
+  values travel byte-wise on PX4 (``int_bytewise``), cast on ArduPilot.
+* ``tlog_path``: every frame in and out as a .tlog (8-byte big-endian Unix microseconds +
+  the frame) that ``mavlogdump.py`` and MAVExplorer read; SETUP_SIGNING is never logged
+  (the MAVLink signing guide).
+* Every wait is measured on the injected clock.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import math
+import struct
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from onboard.backend import BackendError
+from onboard.dialect import AutopilotDialect, dialect_for
+from onboard.identity import DEFAULT_IDENTITY, MavIdentity
+from rhtl.clock import Clock, ClockClosed, ClockStalled
+from rhtl.links import parse_link_url
+from rhtl.mavlink_signing import use_reference_signature_check
+
+log = logging.getLogger(__name__)
+
+HEARTBEAT_LIVE_S = 3.0
+_INT_TYPES = {
+    mavlink2.MAV_PARAM_TYPE_INT8, mavlink2.MAV_PARAM_TYPE_UINT8, mavlink2.MAV_PARAM_TYPE_INT16,
+    mavlink2.MAV_PARAM_TYPE_UINT16, mavlink2.MAV_PARAM_TYPE_INT32, mavlink2.MAV_PARAM_TYPE_UINT32,
+}  # fmt: skip
+_NOT_AUTOPILOTS = (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER)
+
+
+def result_name(result: int) -> str:
+    e = mavlink2.enums["MAV_RESULT"]
+    return e[result].name if result in e else str(result)
+
+
+def _text(msg: Any) -> str:
+    t = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
+    return t.rstrip("\x00")
+
+
+class MavlinkPort:
+    def __init__(
+        self,
+        url: str,
+        clock: Clock,
+        identity: MavIdentity = DEFAULT_IDENTITY,
+        signing_key: bytes | None = None,
+        tlog_path: str | None = None,
+    ) -> None:
+        self.spec = parse_link_url(url)
+        self.clock = clock
+        self.identity = identity
+        self._key = signing_key
+        self._tlog_path = tlog_path
+        self._conn: Any = None
+        self._send_lock = threading.Lock()
+        self._tlog_lock = threading.Lock()
+        self._tlog: Any = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.cond = threading.Condition()
+        self.target = (1, 1)
+        self.dialect: AutopilotDialect | None = None
+        self.mav_autopilot: int | None = None
+        self._latest: dict[str, tuple[Any, float]] = {}
+        self._hb: tuple[Any, float] | None = None
+        self._acks: dict[int, Any] = {}
+        self._params: dict[str, tuple[float, int]] = {}
+        self.texts: collections.deque[str] = collections.deque(maxlen=16)
+        self.rx_count = 0
+        self.tx_count = 0
+        self.unsigned_heartbeats_ignored = 0
+        self.foreign_acks_ignored = 0
+        self.failure: str | None = None  # why a thread died, if one did
+
+    # ------------------------------------------------------------------ link
+    @property
+    def signing(self) -> bool:
+        return self._key is not None
+
+    def open(self) -> None:
+        """Open the link and start the reader and heartbeat threads (idempotent)."""
+        if self._conn is not None:
+            return
+        ident = self.identity
+        kwargs: dict[str, Any] = dict(
+            source_system=ident.sysid, source_component=ident.compid, autoreconnect=True
+        )
+        if self.spec.scheme == "serial":
+            kwargs["baud"] = self.spec.baud
+        try:
+            conn = mavutil.mavlink_connection(self.spec.pymavlink_device(), **kwargs)
+        except OSError as exc:
+            raise BackendError(f"cannot open autopilot link {self.spec}: {exc}") from None
+        # MAVLink 2 from the first byte (signing needs it), without touching the process env
+        conn.mav = mavlink2.MAVLink(conn, srcSystem=ident.sysid, srcComponent=ident.compid)
+        conn.mav.robust_parsing = True
+        conn.WIRE_PROTOCOL_VERSION = "2.0"
+        conn.first_byte = False
+        use_reference_signature_check(conn.mav)
+        if self._key is not None:
+            conn.setup_signing(
+                self._key, sign_outgoing=True, allow_unsigned_callback=_allow_unsigned
+            )
+            use_reference_signature_check(conn.mav)
+        if self._tlog_path:
+            self._tlog = open(self._tlog_path, "wb")  # noqa: SIM115 - closed in close()
+        self._conn = conn
+        for target, name in ((self._reader, "mavlink-rx"), (self._heartbeats, "mavlink-hb")):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def connect(self, timeout_s: float = 10.0) -> AutopilotDialect:
+        """Open the link and wait for a trusted heartbeat from an autopilot rhtl can fly."""
+        self.open()
+        try:
+            self.wait(
+                lambda: self._hb is not None,
+                timeout_s,
+                f"a heartbeat from the autopilot on {self.spec}",
+            )
+        except BackendError as exc:
+            if self.signing and self.unsigned_heartbeats_ignored:
+                raise BackendError(
+                    f"{exc}: {self.unsigned_heartbeats_ignored} unsigned heartbeats ignored; is the "
+                    "key installed on the autopilot (rhtl signing setup)?"
+                ) from None
+            raise
+        if self.dialect is None:
+            raise BackendError(
+                f"the autopilot on {self.spec} is MAV_AUTOPILOT {self.mav_autopilot}: rhtl flies "
+                "PX4 (12) and ArduPilot (3)"
+            )
+        log.info("autopilot %s (sys %d comp %d) on %s as %s", self.dialect.name, *self.target,
+                 self.spec, self.identity)  # fmt: skip
+        return self.dialect
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        self._threads.clear()
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        with self._tlog_lock:
+            if self._tlog is not None:
+                self._tlog.close()
+                self._tlog = None
+
+    def send(self, msg: Any) -> None:
+        conn = self._conn
+        if conn is None:
+            raise BackendError("autopilot link is not connected")
+        with self._send_lock:
+            conn.mav.send(msg)
+            self.tx_count += 1
+        if msg.get_type() != "SETUP_SIGNING":  # never log a key
+            self._log_frame(msg)
+
+    def send_named(self, name: str, fields: dict[str, Any]) -> None:
+        """Send the message ``name`` (e.g. "ODOMETRY") with ``fields``."""
+        cls = getattr(mavlink2, f"MAVLink_{name.lower()}_message")
+        self.send(cls(**fields))
+
+    def _log_frame(self, msg: Any) -> None:
+        if self._tlog is None:
+            return
+        with self._tlog_lock:
+            if self._tlog is not None:
+                self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+
+    def _reader(self) -> None:
+        try:
+            while not self._stop.is_set():
+                conn = self._conn
+                if conn is None:
+                    return
+                try:
+                    msg = conn.recv_match(blocking=True, timeout=0.05)
+                except (OSError, ValueError) as exc:
+                    if self._stop.is_set():
+                        return
+                    log.debug("mavlink receive: %s", exc)
+                    continue
+                if msg is None or msg.get_type() == "BAD_DATA":
+                    continue
+                self._log_frame(msg)
+                self.rx_count += 1
+                self._handle(msg)
+        except Exception as exc:  # reported, never silent: telemetry goes stale
+            self.failure = f"MAVLink reader failed: {type(exc).__name__}: {exc}"
+            log.exception("mavlink reader")
+
+    def _heartbeats(self) -> None:
+        ident = self.identity
+        try:
+            while not self._stop.is_set():
+                self.send(
+                    mavlink2.MAVLink_heartbeat_message(
+                        ident.mav_type, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                        mavlink2.MAV_STATE_ACTIVE, 3,
+                    )
+                )  # fmt: skip
+                self.clock.sleep(1.0)
+        except (ClockClosed, ClockStalled, BackendError, OSError) as exc:
+            if not self._stop.is_set():
+                self.failure = f"heartbeat sender stopped: {exc}"
+                log.warning("heartbeat sender stopped: %s", exc)
+
+    def _handle(self, msg: Any) -> None:
+        t = self.clock.now_s()
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        with self.cond:
+            if kind == "HEARTBEAT":
+                if msg.type in _NOT_AUTOPILOTS or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+                    return
+                if self.signing and not msg.get_signed():
+                    self.unsigned_heartbeats_ignored += 1
+                    return
+                if self._hb is None:
+                    self.target = src
+                    self.mav_autopilot = int(msg.autopilot)
+                    self.dialect = dialect_for(int(msg.autopilot))
+                if src != self.target:
+                    return
+                self._hb = (msg, t)
+            elif src[0] != self.target[0]:
+                return  # another system's telemetry (e.g. a second vehicle on the link)
+            elif kind == "COMMAND_ACK":
+                ts = getattr(msg, "target_system", 0)
+                tc = getattr(msg, "target_component", 0)
+                ours = (ts, tc) in ((self.identity.sysid, self.identity.compid), (0, 0))
+                if not ours or src != self.target:
+                    self.foreign_acks_ignored += 1
+                    return
+                self._acks[msg.command] = msg
+            elif kind == "PARAM_VALUE":
+                self._params[_param_id(msg.param_id)] = (
+                    float(msg.param_value),
+                    int(msg.param_type),
+                )
+            elif kind == "STATUSTEXT":
+                text = _text(msg)
+                self.texts.append(text)
+                log.info("autopilot says: %s", text)
+            self._latest[kind] = (msg, t)
+            self.cond.notify_all()
+
+    # ------------------------------------------------------------------ state
+    def wait(self, pred: Callable[[], bool], timeout_s: float, what: str) -> None:
+        deadline = self.clock.now_s() + timeout_s
+        while True:
+            with self.cond:
+                if pred():
+                    return
+            if self.clock.now_s() >= deadline:
+                raise BackendError(f"timed out after {timeout_s:.1f} s waiting for {what}")
+            self.clock.sleep(0.02)
+
+    def latest(self, kind: str, max_age_s: float = math.inf) -> Any:
+        """The latest ``kind`` message from the autopilot, or None (also if older)."""
+        with self.cond:
+            got = self._latest.get(kind)
+        if got is None or self.clock.now_s() - got[1] > max_age_s:
+            return None
+        return got[0]
+
+    def heartbeat(self) -> tuple[Any, float] | None:
+        """The latest trusted heartbeat and its clock time."""
+        with self.cond:
+            return self._hb
+
+    def connected(self) -> bool:
+        return self.connected_within(HEARTBEAT_LIVE_S)
+
+    def connected_within(self, age_s: float) -> bool:
+        """A trusted heartbeat in the last ``age_s`` clock seconds."""
+        hb = self.heartbeat()
+        return hb is not None and self.clock.now_s() - hb[1] <= age_s
+
+    def last_texts(self, n: int = 3) -> list[str]:
+        with self.cond:
+            return list(self.texts)[-n:]
+
+    # ------------------------------------------------------------------ commands
+    def command_result(
+        self, command: int, params: tuple[float, ...], timeout_s: float = 3.0
+    ) -> int | None:
+        """Send a COMMAND_LONG (three tries) and return its MAV_RESULT, None without an ACK."""
+        p = (list(params) + [0.0] * 7)[:7]
+        for confirmation in range(3):
+            with self.cond:
+                self._acks.pop(command, None)
+            self.send(
+                mavlink2.MAVLink_command_long_message(*self.target, command, confirmation, *p)
+            )
+            deadline = self.clock.now_s() + timeout_s / 3.0
+            while self.clock.now_s() < deadline:
+                with self.cond:
+                    ack = self._acks.get(command)
+                if ack is not None and ack.result == mavlink2.MAV_RESULT_IN_PROGRESS:
+                    deadline = self.clock.now_s() + timeout_s
+                    with self.cond:
+                        self._acks.pop(command, None)
+                elif ack is not None:
+                    return int(ack.result)
+                self.clock.sleep(0.01)
+        return None
+
+    def command(
+        self, command: int, params: tuple[float, ...], timeout_s: float = 3.0, what: str = ""
+    ) -> None:
+        """Send a command and raise :class:`BackendError` unless it is ACCEPTED."""
+        name = what or mavlink2.enums["MAV_CMD"][command].name
+        result = self.command_result(command, params, timeout_s)
+        if result is None:
+            raise BackendError(f"{name}: no COMMAND_ACK from the autopilot after 3 tries")
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            texts = self.last_texts(1)
+            why = f" ({texts[0]})" if texts else ""
+            raise BackendError(f"{name} refused by the autopilot: {result_name(result)}{why}")
+
+    def request_interval(self, kind: str, rate_hz: float) -> int | None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for ``kind`` (rate 0: stop); the MAV_RESULT."""
+        msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{kind}")
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        return self.command_result(
+            mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us, 0.0)
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _decode(self, raw: float, ptype: int) -> float:
+        if ptype in _INT_TYPES and self.dialect is not None and self.dialect.int_bytewise:
+            return float(struct.unpack("<i", struct.pack("<f", raw))[0])
+        return raw
+
+    def param_read(self, name: str, timeout_s: float = 3.0) -> tuple[float, int] | None:
+        """(value, MAV_PARAM_TYPE) of ``name``, None if the autopilot has no such parameter."""
+        with self.cond:
+            self._params.pop(name, None)
+        for _ in range(3):
+            self.send(mavlink2.MAVLink_param_request_read_message(*self.target, name.encode(), -1))
+            try:
+                self.wait(lambda: name in self._params, timeout_s / 3.0, f"PARAM_VALUE {name}")
+            except BackendError:
+                continue
+            with self.cond:
+                raw, ptype = self._params[name]
+            return self._decode(raw, ptype), ptype
+        return None
+
+    def param_set(self, name: str, value: float, ptype: int, timeout_s: float = 3.0) -> float:
+        """Set ``name`` and return the value the autopilot confirms (PARAM_VALUE echo)."""
+        if ptype in _INT_TYPES and self.dialect is not None and self.dialect.int_bytewise:
+            raw = struct.unpack("<f", struct.pack("<i", round(value)))[0]
+        else:
+            raw = float(value)
+        for _ in range(3):
+            with self.cond:
+                self._params.pop(name, None)
+            self.send(mavlink2.MAVLink_param_set_message(*self.target, name.encode(), raw, ptype))
+            try:
+                self.wait(lambda: name in self._params, timeout_s / 3.0, f"PARAM_VALUE {name}")
+            except BackendError:
+                continue
+            with self.cond:
+                got_raw, got_type = self._params[name]
+            got = self._decode(got_raw, got_type)
+            if abs(got - value) > 1e-4 * max(1.0, abs(value)):
+                raise BackendError(f"PARAM_SET {name} = {value:g}: the autopilot kept {got:g}")
+            return got
+        raise BackendError(f"PARAM_SET {name}: no PARAM_VALUE from the autopilot after 3 tries")
+
+
+def _allow_unsigned(mav: Any, msg_id: int) -> bool:
+    """With signing on, only unsigned heartbeats get through the parser (to be counted and
+    ignored, so that a missing key on the autopilot is reported as such)."""
+    return msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+
+
+def _param_id(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]
