@@ -26,10 +26,18 @@ OUTDOOR_ARDUPILOT = ["--gps"]
 
 
 class MavClient:
-    def __init__(self, url: str, signing_key: bytes | None = None, dialect: str = "common") -> None:
+    def __init__(
+        self,
+        url: str,
+        signing_key: bytes | None = None,
+        dialect: str = "common",
+        sysid: int = 245,
+        compid: int = 190,
+    ) -> None:
         self.conn = mavutil.mavlink_connection(
-            url, source_system=245, source_component=190, dialect=dialect
+            url, source_system=sysid, source_component=compid, dialect=dialect
         )
+        self._hb_stop: threading.Event | None = None
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
         self._cond = threading.Condition()
@@ -58,9 +66,47 @@ class MavClient:
                 self._cond.notify_all()
 
     def close(self) -> None:
+        self.stop_heartbeats()
         self._stop.set()
         self._thread.join(1.0)
         self.conn.close()
+
+    def start_heartbeats(self, rate_hz: float = 1.0, mav_type: int = 6) -> None:
+        """Heartbeats as a ground station (MAV_TYPE_GCS) from a thread, until stopped."""
+        self.stop_heartbeats()
+        stop = self._hb_stop = threading.Event()
+
+        def run() -> None:
+            while not stop.is_set():
+                self.conn.mav.heartbeat_send(mav_type, 8, 0, 0, 4)
+                stop.wait(1.0 / rate_hz)
+
+        threading.Thread(target=run, daemon=True).start()
+
+    def stop_heartbeats(self) -> None:
+        if self._hb_stop is not None:
+            self._hb_stop.set()
+            self._hb_stop = None
+
+    def param_set(self, name: str, value: float, ptype: int = 9, timeout_s: float = 3.0) -> Any:
+        """PARAM_SET and wait for the echo (ptype 9 REAL32; 6 INT32 is sent as a float value,
+        as ArduPilot has it — PX4's INT32 needs :func:`px4_int`)."""
+        self.conn.mav.param_set_send(1, 1, name.encode(), value, ptype)
+        return self.wait(
+            lambda: (m := self.latest.get("PARAM_VALUE")) and m.param_id == name and m,
+            timeout_s, f"PARAM_VALUE {name}",
+        )  # fmt: skip
+
+    def texts_since(self, n: int) -> list[str]:
+        with self._cond:
+            return [t for _, t in self.texts[n:]]
+
+    def wait_text(self, fragment: str, since: int, timeout_s: float = 3.0) -> str:
+        """The first STATUSTEXT after index ``since`` that contains ``fragment``."""
+        return self.wait(
+            lambda: next((t for t in self.texts_since(since) if fragment in t), None),
+            timeout_s, f"a STATUSTEXT with {fragment!r}",
+        )  # fmt: skip
 
     def wait(self, predicate: Callable[[], Any], timeout_s: float, what: str = "condition") -> Any:
         deadline = time.monotonic() + timeout_s
@@ -138,6 +184,77 @@ class MavClient:
     def altitude_m(self) -> float:
         lp = self.local_position()
         return -lp.z if lp is not None else math.nan
+
+
+def px4_int(value: int) -> float:
+    """An INT32 parameter value as PX4 carries it in PARAM_SET's float (byte-wise)."""
+    import struct
+
+    return struct.unpack("<f", struct.pack("<i", value))[0]
+
+
+class VisionSender:
+    """The SITL's motion capture (from zenoh) sent back to its MAVLink as vision messages of a
+    chosen kind, frames and estimator type, at ``rate_hz`` of wall time — what a flight
+    interface forwards, with the knobs the firmware's receivers care about."""
+
+    def __init__(
+        self,
+        client: MavClient,
+        zenoh_endpoint: str,
+        kind: str = "ODOMETRY",
+        frame_id: int = 1,
+        child_frame_id: int = 12,
+        estimator_type: int = 2,
+        rate_hz: float = 30.0,
+    ) -> None:
+        from rhtl import keys
+        from rhtl.zenoh_config import open_session
+
+        self.client = client
+        self.kind, self.frame_id, self.child = kind, frame_id, child_frame_id
+        self.estimator_type = estimator_type
+        self.period_s = 1.0 / rate_hz
+        self.sent = 0
+        self._last = 0.0
+        self._lock = threading.Lock()
+        self.session = open_session(connect=[zenoh_endpoint])
+        self._sub = self.session.declare_subscriber(keys.mocap_pose(), self._on_pose)
+
+    def configure(self, **kw: Any) -> None:
+        with self._lock:
+            for k, v in kw.items():
+                setattr(self, k, v)
+
+    def _on_pose(self, sample: Any) -> None:
+        from rhtl.frames import enu_to_ned, quat_enu_flu_to_ned_frd, quat_to_euler
+        from rhtl.messages import MocapPose
+
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last < self.period_s:
+                return
+            self._last = now
+            pose = MocapPose.from_bytes(sample.payload.to_bytes())
+            x, y, z = enu_to_ned(pose.pos_enu_m)
+            q = quat_enu_flu_to_ned_frd(pose.quat_enu_flu_wxyz)
+            t_us = int(pose.t_s * 1e6)
+            mav = self.client.conn.mav
+            if self.kind == "ODOMETRY":
+                cov = [0.0001] * 21
+                mav.odometry_send(
+                    t_us, self.frame_id, self.child, x, y, z, list(q), 0.0, 0.0, 0.0,
+                    math.nan, math.nan, math.nan, cov, cov, 0, self.estimator_type, 100,
+                )  # fmt: skip
+            elif self.kind == "VISION_POSITION_ESTIMATE":
+                mav.vision_position_estimate_send(t_us, x, y, z, *quat_to_euler(q))
+            else:  # ATT_POS_MOCAP
+                mav.att_pos_mocap_send(t_us, list(q), x, y, z)
+            self.sent += 1
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self.session.close()
 
 
 class SetpointStreamer:
