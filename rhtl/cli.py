@@ -26,6 +26,11 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     ),
     "sitl": ("sitl.cli", "start the bundled quadrotor SITL (MAVLink, mocap, camera on zenoh)"),
     "fly": ("onboard.cli_fly", "fly a given cell path with the vector-field controller"),
+    "preflight": (
+        "onboard.preflight",
+        "check (and --fix) a real PX4/ArduPilot's set-up for a mocap-only flight",
+    ),
+    "signing": ("onboard.signing_setup", "MAVLink 2 signing: `rhtl signing setup` installs a key"),
     "vision": ("vision.cli", "classify floor cells in camera frames (process or one image)"),
     "run": ("ground_station.cli_run", "fly a whole mission end to end (SITL or real autopilot)"),
     "replay": ("ground_station.cli_replay", "replay a recorded run through the planner"),
