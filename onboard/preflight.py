@@ -10,8 +10,11 @@ flags; with ``--zenoh-connect`` it forwards the motion capture itself, as the fl
 and prints one table: parameter, value, recommended, verdict, why.
 
 ``--fix`` writes the recommended value of every wrong parameter (PARAM_SET, confirmed by the
-PARAM_VALUE echo), says which ones take effect only after a reboot, and with ``--reboot``
+PARAM_VALUE echo) and says which ones take effect only after a reboot; ``--reboot`` then
 reboots the autopilot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, disarmed only) and checks again.
+A parameter that needs a reboot reads back its new value at once (PARAM_VALUE reports the
+stored value on both firmwares), so a later run cannot tell whether the reboot happened:
+reboot after ``--fix``, by ``--reboot`` or by a power cycle.
 
 Exit status: 0 everything is right; 1 something is not (or could not be read); 2 bad input.
 The same checks run from Python (:func:`run_preflight`) on a backend that is already
@@ -203,8 +206,14 @@ def check_vision(backend: MavlinkBackend, forwarding: bool, report: PreflightRep
             why if not missing else why + hint)
     )  # fmt: skip
     if backend.dialect.name == "ardupilot":
-        sst = port.latest("SYS_STATUS", 3.0)
         bit = mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+        with contextlib.suppress(BackendError):
+            port.wait(
+                lambda: (m := port.latest("SYS_STATUS", 1.0)) is not None
+                and m.onboard_control_sensors_health & bit != 0,
+                3.0, "a healthy vision bit",
+            )  # fmt: skip
+        sst = port.latest("SYS_STATUS", 3.0)
         healthy = sst is not None and sst.onboard_control_sensors_health & bit
         present = sst is not None and sst.onboard_control_sensors_present & bit
         report.rows.append(
@@ -326,8 +335,6 @@ def main(argv: Sequence[str]) -> int:
             ctx = _context(args)
         except (LinkUrlError, IdentityError, MissionError) as exc:
             raise _Usage(str(exc)) from None
-        if args.reboot and not args.fix:
-            raise _Usage("--reboot goes with --fix")
         if args.signing_key is not None and not args.signing_key.strip():
             raise _Usage("--signing-key: expected a key (64 hex digits or a passphrase)")
     except _Usage as exc:
@@ -353,7 +360,7 @@ def _preflight(args: argparse.Namespace, identity: MavIdentity, ctx: LabContext)
             if args.zenoh_connect:
                 forwarder = _forward_mocap(stack, backend, args, clock)
             report = run_preflight(backend, ctx, fix=args.fix, forwarding=forwarder is not None)
-            if args.fix and report.reboot_needed and args.reboot:
+            if args.reboot:
                 _reboot(backend, args.timeout)
                 report = _after_reboot(
                     report, run_preflight(backend, ctx, fix=True, forwarding=forwarder is not None)

@@ -143,6 +143,9 @@ class ArduPilotDialect:
             assert param is not None
             param.on_set = fn
             fn(param.active)
+        # the estimator's sources follow their parameters at once (reboot-required ones
+        # change their active value only at boot)
+        self.params.on_change = self._reconfigure_estimator
         self.mode = STABILIZE
         self.home: Home | None = None
         self.last_velocity_target_s: float | None = None
@@ -165,6 +168,9 @@ class ArduPilotDialect:
         self.last_velocity_target_s = None
         self._gcs_failsafe = self._ekf_failsafe = False
         self._ekf_bad_since_s = None
+
+    def _reconfigure_estimator(self) -> None:
+        self.est.config = self._estimator_config()
 
     def _estimator_config(self) -> EstimatorConfig:
         p = self.params

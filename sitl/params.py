@@ -59,6 +59,7 @@ class ParamTable:
         self._params = {p.name: p for p in params}
         self._order = list(self._params)
         self.int_bytewise = int_bytewise
+        self.on_change: Callable[[], None] | None = None  # after any active value changed
 
     def __len__(self) -> int:
         return len(self._order)
@@ -96,6 +97,8 @@ class ParamTable:
                 p.active = p.stored
                 if p.on_set is not None:
                     p.on_set(p.active)
+        if self.on_change is not None:
+            self.on_change()
 
     def set(self, name: str, value: float, *, at_boot: bool = False) -> Param | None:
         """Store ``value`` (clamped to the parameter's range); it becomes active now unless
@@ -109,6 +112,8 @@ class ParamTable:
             p.active = p.stored
             if p.on_set is not None:
                 p.on_set(p.active)
+            if self.on_change is not None:
+                self.on_change()
         return p
 
     def encode(self, p: Param) -> tuple[float, int]:

@@ -178,6 +178,9 @@ class Px4Dialect:
             assert param is not None
             param.on_set = fn
             fn(param.active)
+        # the estimator's sources follow their parameters at once (reboot-required ones
+        # change their active value only at boot)
+        self.params.on_change = self._reconfigure_estimator
         self.mode = "AUTO.LOITER"
         self.home: Home | None = None
         self.last_setpoint_s: float | None = None
@@ -200,6 +203,9 @@ class Px4Dialect:
         self.last_setpoint_s = None
         self._dll_since_s = None
         self._takeoff_height_m = None
+
+    def _reconfigure_estimator(self) -> None:
+        self.est.config = self._estimator_config()
 
     def _estimator_config(self) -> EstimatorConfig:
         p = self.params

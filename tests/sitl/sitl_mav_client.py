@@ -37,6 +37,15 @@ class MavClient:
         self.conn = mavutil.mavlink_connection(
             url, source_system=sysid, source_component=compid, dialect=dialect
         )
+        # MAVLink 2 from the first byte: mavutil's switch on the first received frame would
+        # replace the codec (and drop a signing key set up before it)
+        from pymavlink.dialects.v20 import ardupilotmega, common
+
+        module = ardupilotmega if dialect == "ardupilotmega" else common
+        self.conn.mav = module.MAVLink(self.conn, srcSystem=sysid, srcComponent=compid)
+        self.conn.mav.robust_parsing = True
+        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
+        self.conn.first_byte = False
         self._hb_stop: threading.Event | None = None
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)

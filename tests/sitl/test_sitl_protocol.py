@@ -200,7 +200,8 @@ def test_ardupilot_guided_velocity_and_guid_timeout(sitl):
         n = len(c.texts)
         c.wait(lambda: any("timed out" in t for _, t in c.texts[n:]), 3 * WALL + 3, "GUID_TIMEOUT")
         t_stop = next(t for t, txt in c.texts[n:] if "timed out" in txt)
-        assert 2.95 <= t_stop - t_cmd <= 3.25
+        # sim time known to the client to one LOCAL_POSITION_NED period (20 Hz) at each end
+        assert 2.9 <= t_stop - t_cmd <= 3.25
         c.wait(lambda: abs(c.local_position().vy) < 0.05, 5 * WALL + 3, "stopped")
         assert c.latest["HEARTBEAT"].custom_mode == MODE_GUIDED  # still GUIDED
         assert c.command(176, 1, MODE_LAND) == 0

@@ -201,7 +201,7 @@ def test_ardupilot_vision_needs_viso_type_after_a_reboot_and_frd_frames(sitl):
                 "COM_FAIL_ACT_T=1",
             ],
         }
-    ],  # fmt: skip
+    ],
     indirect=True,
 )
 def test_px4_data_link_loss_is_nav_dll_act(sitl):
@@ -233,7 +233,7 @@ def test_px4_data_link_loss_is_nav_dll_act(sitl):
             "autopilot": "ardupilot",
             "extra_args": [*OUTDOOR_ARDUPILOT, "--param", "FS_GCS_ENABLE=5"],
         }
-    ],  # fmt: skip
+    ],
     indirect=True,
 )
 def test_ardupilot_gcs_failsafe_follows_sysid_mygcs(sitl):
