@@ -45,10 +45,9 @@ def _same_angle(a: float, b: float, atol: float = 1e-9) -> bool:
 def test_quaternion_round_trips(roll, pitch, yaw):
     q = frames.quat_from_euler(roll, pitch, yaw)
     back_euler = frames.quat_to_euler(q)
-    assert (
-        all(_same_angle(a, b) for a, b in zip(back_euler, (roll, pitch, yaw), strict=True))
-        or abs(abs(pitch) - math.pi / 2) < 1e-3
-    )
+    assert all(
+        _same_angle(a, b) for a, b in zip(back_euler, (roll, pitch, yaw), strict=True)
+    ) or abs(abs(pitch) - math.pi / 2) < 1e-3
     r = frames.quat_to_matrix(q)
     q2 = frames.matrix_to_quat(r)
     assert np.allclose(frames.quat_to_matrix(q2), r, atol=1e-12)
