@@ -175,10 +175,23 @@ def test_ctrl_c_lands_and_leaves_no_orphans(tmp_path: Path) -> None:
     assert read_recording(run_dir).decisions  # the recording was closed properly
 
 
-@pytest.mark.parametrize("sitl", [{"speed": 1.0, "camera": True}], indirect=True)
+LAB = {ap: str(REPO / "onboard" / "params" / f) for ap, f in
+       (("px4", "px4_mocap.params"), ("ardupilot", "ardupilot_mocap.parm"))}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "sitl",
+    [
+        {"speed": 1.0, "camera": True, "autopilot": ap, "extra_args": ["--params", LAB[ap]]}
+        for ap in ("px4", "ardupilot")
+    ],
+    indirect=True,
+    ids=["px4", "ardupilot"],
+)
 def test_real_autopilot_wiring_against_the_sitl(sitl, tmp_path: Path) -> None:
-    """`--autopilot URL --mocap zenoh` (no SITL child): the SITL stands in for a real PX4 and
-    an Optitrack bridge; the run uses the wall clock and re-stamps the poses on arrival."""
+    """`--autopilot URL --mocap zenoh` (no SITL child): the strict SITL, indoors and set up
+    with the lab parameter set, stands in for a real PX4 or ArduPilot and an Optitrack bridge;
+    the run uses the wall clock and re-stamps the poses on arrival."""
     from rhtl.processes import free_tcp_port
 
     run_dir = tmp_path / "real"
