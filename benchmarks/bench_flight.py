@@ -57,6 +57,14 @@ def main(argv: list[str]) -> int:
     from sitl.testing import start_sitl
 
     mission = load_mission(args.mission)
+    # the strict SITL is a vehicle out of the box until given the lab's parameter set
+    lab = (
+        ROOT
+        / "onboard"
+        / "params"
+        / ("px4_mocap.params" if args.autopilot == "px4" else "ardupilot_mocap.parm")
+    )
+    extra = ["--params", str(lab)] if lab.exists() else []
     path = serpentine(mission.vehicle.start, mission.grid.size, args.cells)
     out: dict[str, object] = {
         "bench": "flight",
@@ -69,6 +77,7 @@ def main(argv: list[str]) -> int:
         args.mission,
         speed=args.speed,
         autopilot=args.autopilot,
+        extra_args=extra,
         timeout_s=60,
         env={"RHTL_LOG": "INFO"},
     ) as handle:

@@ -124,7 +124,7 @@ def bench_rtt(samples: int) -> dict:
             t0 = time.perf_counter()
             conn.mav.command_long_send(
                 1, 1, 512, 0, 9999, 0, 0, 0, 0, 0, 0
-            )  # REQUEST_MESSAGE: UNSUPPORTED
+            )  # REQUEST_MESSAGE of no such message: DENIED
             m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
             if m is not None:
                 cmd_ms.append(1e3 * (time.perf_counter() - t0))

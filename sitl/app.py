@@ -12,7 +12,10 @@ Design decisions:
   so other processes can follow it (:class:`rhtl.clock.FollowerClock`).
 * World frame: ENU = the motion-capture and grid frame of the mission. The vehicle starts
   landed at the centre of the mission's start cell, heading +x (east, ENU yaw 0, NED yaw
-  90°). The MAVLink EKF origin (LOCAL_POSITION_NED = 0) is that start point.
+  90°). Where LOCAL_POSITION_NED = 0 is is the estimator's business (:mod:`sitl.estimator`).
+* The emulated autopilot boots with the firmware's parameter defaults plus the lab's
+  parameter lines (``SitlOptions.param_lines``, from ``--params``/``--param``), indoors
+  unless ``gps_fix``.
 * Zenoh: the session is opened by the caller (``cli.main``) and passed in. Camera frames go
   out through a publisher with CongestionControl.DROP, so a slow subscriber loses stale
   frames instead of stalling the simulation; mocap poses, clock ticks and floor truth are

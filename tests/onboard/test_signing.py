@@ -72,7 +72,7 @@ def test_px4_trusts_the_first_key_and_changes_it_only_signed() -> None:
         assert first.returncode == 0, first.stderr
         assert "unsigned command is refused" in first.stdout
         # an unsigned SETUP_SIGNING with another key is refused now: the new key does not work
-        second = _setup(h.mavlink_client_url, "second key")
+        second = _setup(h.mavlink_client_url, "second key", "--timeout", "3")
         assert second.returncode == 1 and "did not take" in second.stderr
         assert h.truth()["signing"]
         cleared = _setup(h.mavlink_client_url, "first key", "--disable")  # signed: allowed
