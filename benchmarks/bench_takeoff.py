@@ -13,7 +13,6 @@ older SITLs have no parameters to load. Prints one JSON object.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import statistics
 import sys
@@ -35,7 +34,7 @@ def one_run(autopilot: str, speed: float) -> dict[str, float]:
 
     mission_path = ROOT / "missions" / "paper.toml"
     mission = load_mission(mission_path)
-    strict = importlib.util.find_spec("sitl.params") is not None
+    strict = (ROOT / "sitl" / "params.py").exists()
     extra = ["--params", str(ROOT / "onboard" / "params" / LAB[autopilot])] if strict else []
     with start_sitl(
         mission_path, speed=speed, autopilot=autopilot, extra_args=extra, timeout_s=60

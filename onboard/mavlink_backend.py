@@ -24,6 +24,7 @@ Design decisions:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import math
@@ -50,6 +51,7 @@ log = logging.getLogger(__name__)
 
 TYPE_MASK_VELOCITY_YAW = 2503
 TAKEOFF_OVERSHOOT_M = 0.3
+TAKEOFF_SETTLED_MPS = 0.15
 
 
 def signing_key_bytes(key: str | bytes) -> bytes:
@@ -208,22 +210,37 @@ class MavlinkBackend:
             mavlink2.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, nan, nan, nan, param7), what="NAV_TAKEOFF"
         )
         too_high = altitude_m + TAKEOFF_OVERSHOOT_M
+        peak = [0.0]
+
+        def height() -> float | None:
+            h = self._height_m()
+            if h is not None:
+                peak[0] = max(peak[0], h)
+            return h
+
+        def overshoot() -> BackendError:
+            return BackendError(
+                f"the vehicle climbs past {too_high:.2f} m on a take-off to {altitude_m:.2f} m "
+                "(PX4: MIS_TAKEOFF_ALT above the mission altitude? rhtl preflight)"
+            )
 
         def high_enough() -> bool:
-            h = self._height_m()
-            if h is not None and h > too_high:
-                raise BackendError(
-                    f"the vehicle climbs past {too_high:.2f} m on a take-off to {altitude_m:.2f} m "
-                    "(PX4: MIS_TAKEOFF_ALT above the mission altitude? rhtl preflight)"
-                )
-            return h is not None and h >= altitude_m - 0.12
+            h = height()
+            return h is not None and (h >= altitude_m - 0.12 or peak[0] > too_high)
 
         self._wait(high_enough, timeout_s, f"the vehicle to climb to {altitude_m:.2f} m")
-        # the climb may carry on a little: make sure it stops under the limit
-        end = self.clock.now_s() + 1.0
-        while self.clock.now_s() < end:
-            high_enough()
-            self.clock.sleep(0.05)
+
+        def settled() -> bool:  # the climb may carry on a little: it must stop under the limit
+            height()
+            lp = self.port.latest("LOCAL_POSITION_NED")
+            return peak[0] > too_high or (
+                lp is not None and abs(float(lp.vz)) < TAKEOFF_SETTLED_MPS
+            )
+
+        with contextlib.suppress(BackendError):  # still climbing slowly after 1 s: go on
+            self._wait(settled, 1.0, "the climb to stop")
+        if peak[0] > too_high:
+            raise overshoot()
 
     def start_offboard(self, timeout_s: float = 5.0) -> None:
         mode = self.dialect.offboard_mode

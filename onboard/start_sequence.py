@@ -41,6 +41,7 @@ from rhtl.clock import Clock
 log = logging.getLogger(__name__)
 
 ORIGIN_RETRY_S = 1.0
+HOME_REQUEST_S = 0.25
 HOME_GRACE_S = 2.0
 
 
@@ -193,15 +194,23 @@ class StartSequence:
 
     def _set_home(self, timeout_s: float) -> None:
         asked_at = [0.0]
+        requested_at = [-math.inf]
 
         def ask(elapsed_s: float) -> None:
+            if elapsed_s - requested_at[0] >= HOME_REQUEST_S:
+                # the home appears with the global position; its stream may be 1 Hz or none
+                requested_at[0] = elapsed_s
+                self.port.send_named(
+                    "COMMAND_LONG",
+                    {"target_system": self.port.target[0], "target_component": self.port.target[1],
+                     "command": mavlink.MAV_CMD_REQUEST_MESSAGE, "confirmation": 0,
+                     "param1": float(mavlink.MAVLINK_MSG_ID_HOME_POSITION), "param2": 0.0,
+                     "param3": 0.0, "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0},
+                )  # fmt: skip
             if elapsed_s - asked_at[0] >= HOME_GRACE_S:
                 asked_at[0] = elapsed_s
                 self.report.home_commanded = True
                 self.port.command_result(mavlink.MAV_CMD_DO_SET_HOME, (1.0,))
-                self.port.command_result(
-                    mavlink.MAV_CMD_REQUEST_MESSAGE, (float(mavlink.MAVLINK_MSG_ID_HOME_POSITION),)
-                )
 
         self._poll(
             lambda: None if self.port.latest("HOME_POSITION") is not None else "no HOME_POSITION",
