@@ -163,6 +163,7 @@ class MavlinkPort:
                 f"the autopilot on {self.spec} is MAV_AUTOPILOT {self.mav_autopilot}: rhtl flies "
                 "PX4 (12) and ArduPilot (3)"
             )
+        self._send_heartbeat()  # now that the link knows the autopilot's address: at once
         log.info("autopilot %s (sys %d comp %d) on %s as %s", self.dialect.name, *self.target,
                  self.spec, self.identity)  # fmt: skip
         return self.dialect
@@ -224,16 +225,18 @@ class MavlinkPort:
             self.failure = f"MAVLink reader failed: {type(exc).__name__}: {exc}"
             log.exception("mavlink reader")
 
+    def _send_heartbeat(self) -> None:
+        self.send(
+            mavlink2.MAVLink_heartbeat_message(
+                self.identity.mav_type, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink2.MAV_STATE_ACTIVE, 3,
+            )
+        )  # fmt: skip
+
     def _heartbeats(self) -> None:
-        ident = self.identity
         try:
             while not self._stop.is_set():
-                self.send(
-                    mavlink2.MAVLink_heartbeat_message(
-                        ident.mav_type, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                        mavlink2.MAV_STATE_ACTIVE, 3,
-                    )
-                )  # fmt: skip
+                self._send_heartbeat()
                 self.clock.sleep(1.0)
         except (ClockClosed, ClockStalled, BackendError, OSError) as exc:
             if not self._stop.is_set():

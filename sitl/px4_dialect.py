@@ -474,9 +474,10 @@ class Px4Dialect:
         return out
 
     def _gcs_lost(self, now_s: float) -> bool:
-        """Commander data-link check: GCS heartbeats (MAV_TYPE_GCS) within COM_DL_LOSS_T."""
+        """Commander::dataLinkCheck: lost when the last GCS heartbeat (MAV_TYPE_GCS) is older
+        than COM_DL_LOSS_T — only once a GCS has been seen at all."""
         t = self.peers.last_heartbeat_s(lambda peer: peer.mav_type == MAV_TYPE_GCS)
-        return t is None or now_s - t > self.params.value("COM_DL_LOSS_T")
+        return t is not None and now_s - t > self.params.value("COM_DL_LOSS_T")
 
     def _failsafe_action(self, now_s: float) -> str | None:
         """Failsafe::checkStateAndMode + checkModeFallback: the most severe action due."""
