@@ -54,7 +54,13 @@ from onboard.backend import (
 from onboard.dialect import AutopilotDialect
 from onboard.identity import DEFAULT_IDENTITY, MavIdentity
 from onboard.px4_dialect import Px4Dialect
-from onboard.start_sequence import DEFAULT_ORIGIN, GeoPoint, StartReport, StartSequence
+from onboard.start_sequence import (
+    DEFAULT_ORIGIN,
+    GeoPoint,
+    StartReport,
+    StartSequence,
+    message_interval_params,
+)
 from rhtl.clock import Clock
 from rhtl.links import parse_link_url
 
@@ -141,9 +147,9 @@ class _DirectPort:
         return int(doc["result"]) if "result" in doc else None
 
     def request_interval(self, kind: str, rate_hz: float) -> int | None:
-        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{kind}")
-        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
-        return self.command_result(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us, 0.0))
+        return self.command_result(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_interval_params(kind, rate_hz)
+        )
 
 
 class MavsdkBackend:

@@ -35,13 +35,14 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from onboard.backend import BackendError
+from onboard.cli_usage import OneLineParser, UsageError, add_identity_options, identity_from
 from onboard.dialect import (
     EST_POS_HORIZ_REL,
     LabContext,
     ParamRule,
     estimator_missing,
 )
-from onboard.identity import COMPID_GROUND, DEFAULT_SYSID, IdentityError, MavIdentity
+from onboard.identity import MavIdentity
 from onboard.mavlink_backend import MavlinkBackend
 from onboard.start_sequence import StartSequence
 
@@ -241,17 +242,8 @@ def run_preflight(
 # ----------------------------------------------------------------------------- the command
 
 
-class _Usage(ValueError):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise _Usage(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="rhtl preflight", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="rhtl preflight", description=__doc__.splitlines()[0])
     p.add_argument(
         "--autopilot",
         required=True,
@@ -281,18 +273,6 @@ def build_parser() -> argparse.ArgumentParser:
         default=10.0,
         help="motion capture to autopilot latency (default 10)",
     )
-    p.add_argument(
-        "--mav-sysid",
-        type=int,
-        default=DEFAULT_SYSID,
-        help=f"rhtl's MAVLink system id (default {DEFAULT_SYSID})",
-    )
-    p.add_argument(
-        "--mav-compid",
-        type=int,
-        default=COMPID_GROUND,
-        help=f"rhtl's component id (default {COMPID_GROUND})",
-    )
     p.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or a passphrase)")
     p.add_argument(
         "--zenoh-connect",
@@ -304,6 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", default="quad", help="vehicle name in the zenoh keys")
     p.add_argument("--timeout", type=float, default=15.0, help="seconds to wait for the autopilot")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    add_identity_options(p)
     return p  # fmt: skip
 
 
@@ -315,29 +296,27 @@ def _context(args: argparse.Namespace) -> LabContext:
         altitude = load_mission(args.mission).vehicle.altitude_m if altitude is None else altitude
     altitude = 1.2 if altitude is None else altitude
     if not 0.2 <= altitude < args.ceiling_m - 0.5:
-        raise _Usage(
+        raise UsageError(
             f"--altitude-m {altitude:g}: expected 0.2 m up to half a metre under --ceiling-m {args.ceiling_m:g}"
         )
     if not args.mocap_latency_ms >= 0:
-        raise _Usage(f"--mocap-latency-ms {args.mocap_latency_ms}: expected >= 0")
+        raise UsageError(f"--mocap-latency-ms {args.mocap_latency_ms}: expected >= 0")
     return LabContext(altitude, args.ceiling_m, args.mav_sysid, args.mocap_latency_ms)
 
 
 def main(argv: Sequence[str]) -> int:
     try:
         args = build_parser().parse_args(list(argv))
-        from rhtl.links import LinkUrlError, parse_link_url
         from rhtl.mission import MissionError
 
+        identity = identity_from(args)
         try:
-            parse_link_url(args.autopilot)
-            identity = MavIdentity.ground(args.mav_sysid, args.mav_compid)
             ctx = _context(args)
-        except (LinkUrlError, IdentityError, MissionError) as exc:
-            raise _Usage(str(exc)) from None
+        except MissionError as exc:
+            raise UsageError(str(exc)) from None
         if args.signing_key is not None and not args.signing_key.strip():
-            raise _Usage("--signing-key: expected a key (64 hex digits or a passphrase)")
-    except _Usage as exc:
+            raise UsageError("--signing-key: expected a key (64 hex digits or a passphrase)")
+    except UsageError as exc:
         print(f"rhtl preflight: {exc}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # --help

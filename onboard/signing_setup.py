@@ -31,7 +31,8 @@ from collections.abc import Sequence
 from pymavlink.dialects.v20 import common as mavlink
 
 from onboard.backend import BackendError
-from onboard.identity import COMPID_GROUND, DEFAULT_SYSID, IdentityError, MavIdentity
+from onboard.cli_usage import OneLineParser, UsageError, add_identity_options, identity_from
+from onboard.identity import MavIdentity
 from onboard.mavlink_backend import signing_key_bytes
 from onboard.mavlink_port import MavlinkPort
 from rhtl.clock import Clock, WallClock
@@ -113,17 +114,8 @@ def clear_key(
         port.close()
 
 
-class _Usage(ValueError):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise _Usage(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="rhtl signing", description="MAVLink 2 signing keys on the autopilot.")
+    p = OneLineParser(prog="rhtl signing", description="MAVLink 2 signing keys on the autopilot.")
     sub = p.add_subparsers(dest="action", required=True)
     s = sub.add_parser("setup", help="install a key over a trusted link and verify it")
     s.add_argument("--autopilot", required=True, metavar="URL", help="a trusted link (USB, cable)")
@@ -133,8 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--disable", action="store_true", help="clear the key instead (sent signed with --key)"
     )
-    s.add_argument("--mav-sysid", type=int, default=DEFAULT_SYSID)
-    s.add_argument("--mav-compid", type=int, default=COMPID_GROUND)
+    add_identity_options(s)
     s.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the autopilot")
     return p  # fmt: skip
 
@@ -142,15 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str]) -> int:
     try:
         args = build_parser().parse_args(list(argv))
-        from rhtl.links import LinkUrlError, parse_link_url
-
+        identity = identity_from(args)
         try:
-            parse_link_url(args.autopilot)
-            identity = MavIdentity.ground(args.mav_sysid, args.mav_compid)
             key = signing_key_bytes(args.key)
-        except (LinkUrlError, IdentityError, ValueError) as exc:
-            raise _Usage(str(exc)) from None
-    except _Usage as exc:
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    except UsageError as exc:
         print(f"rhtl signing: {exc}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # --help

@@ -58,6 +58,12 @@ class GeoPoint:
 DEFAULT_ORIGIN = GeoPoint()
 
 
+def message_interval_params(kind: str, rate_hz: float) -> tuple[float, float, float]:
+    """MAV_CMD_SET_MESSAGE_INTERVAL param1..3 for message ``kind`` at ``rate_hz`` (0: stop)."""
+    msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{kind}")
+    return float(msg_id), (-1.0 if rate_hz <= 0 else 1e6 / rate_hz), 0.0
+
+
 class Port(Protocol):
     """The part of a MAVLink link the start sequence uses (:class:`onboard.mavlink_port.MavlinkPort`
     or the MAVSDK backend's MavlinkDirect port)."""
