@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -90,6 +91,37 @@ def test_px4_flies_a_path_with_turns_inside_current_union_target(tmp_path: Path)
             timeout=60,
         )
         assert out.returncode == 0 and "COMMAND_ACK" in out.stdout
+    # what a ground station shows: the vehicle's modes, VFR_HUD; no GNSS fix indoors, so
+    # mavflighttime.py (which reads only GPS_RAW_INT with a 3D fix) finds no flight
+    assert kinds.get("VFR_HUD", 0) > 5 and kinds.get("GPS_RAW_INT", 0) > 0
+    modes = _tool("mavflightmodes.py", str(tlog))
+    assert modes is None or ("OFFBOARD" in modes and "AUTO.LAND" in modes)
+    flight = _tool("mavflighttime.py", "--groundspeed", "0.2", str(tlog))
+    assert flight is None or "Total time in air: 0:00" in flight
+
+
+def _tool(name: str, *args: str) -> str | None:
+    """stdout of one of pymavlink's log tools (None if it is not installed)."""
+    path = shutil.which(name)
+    if path is None:
+        return None
+    out = subprocess.run([sys.executable, path, *args], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_outdoors_the_tlog_gives_mavflighttime_a_flight(tmp_path: Path) -> None:
+    tlog = tmp_path / "outdoor.tlog"
+    with sitl_stack("px4", lab=False, extra=("--gps", "--param", "MIS_TAKEOFF_ALT=1.2")) as st:
+        backend = MavlinkBackend(st.handle.mavlink_client_url, st.clock, tlog_path=str(tlog))
+        with airborne(st, backend) as fi:
+            for cell in ((3, 2), (3, 3), (3, 4), (3, 5)):
+                fi.fly_to(cell)
+        assert st.handle.truth()["estimator"]["aiding"] == "gps"  # no vision fusion: EV_CTRL 0
+    flight = _tool("mavflighttime.py", "--groundspeed", "0.2", str(tlog))
+    if flight is not None:
+        m = re.search(r"Total time in air: (\d+):(\d+)", flight)
+        assert m is not None and 60 * int(m[1]) + int(m[2]) >= 1, flight
 
 
 def test_ardupilot_flavour_flies_in_guided() -> None:
