@@ -65,6 +65,18 @@ def mission_file(tmp_path: Path) -> Path:
             "--camera-intrinsics",
         ),
         (["--camera-intrinsics", "100,100,160,120"], "go with --camera SOURCE"),
+        (["--gcs", "tcp:1.2.3.4:5"], "--gcs"),
+        (
+            [
+                "--autopilot",
+                "udpin://0.0.0.0:14540",
+                "--mocap",
+                "zenoh",
+                "--gcs",
+                "udpout:127.0.0.1:14550",
+            ],
+            "--gcs is for the SITL",
+        ),
     ],
 )
 def test_inconsistent_options(mission_file: Path, extra: list[str], message: str, capsys) -> None:
@@ -102,6 +114,8 @@ def test_bad_mission_file(tmp_path: Path, capsys) -> None:
 def test_defaults(mission_file: Path) -> None:
     args = cli_run.parse_args([str(mission_file)])
     assert args.sitl and args.speed == "1" and args.duration_s == 150.0
+    assert args.gcs is None  # the SITL sends nothing to a ground station unless asked
+    assert cli_run.parse_args([str(mission_file), "--gcs", "udpout:127.0.0.1:14550"]).gcs
     assert args.record.parent == Path("runs")
     real = cli_run.parse_args(
         [

@@ -118,6 +118,14 @@ def test_paper_mission_end_to_end(paper_run) -> None:
     assert (run_dir / "flight.tlog").stat().st_size > 10_000
     assert (run_dir / "trajectory.png").stat().st_size > 10_000
     assert _children_gone(run_dir) == []
+    # the SITL is a configured vehicle and reaches no ground station unless asked (--gcs)
+    sitl_argv = next(
+        c["argv"]
+        for c in json.loads((run_dir / "processes.json").read_text())
+        if c["name"] == "sitl"
+    )
+    assert sitl_argv[sitl_argv.index("--gcs") + 1] == "none"
+    assert sitl_argv[sitl_argv.index("--params") + 1].endswith("px4_mocap.params")
 
 
 def test_assist_served_first_whenever_both_sensed(paper_run) -> None:
