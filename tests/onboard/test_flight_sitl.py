@@ -162,6 +162,18 @@ def test_mavsdk_backend_flies_too() -> None:
         assert fi.state == State.DISARMED and serious(fi.stats.failsafes) == []
 
 
+def test_mavsdk_backend_says_it_flies_px4_only() -> None:
+    from onboard.mavsdk_backend import MavsdkBackend
+
+    with sitl_stack("ardupilot") as st:
+        backend = MavsdkBackend(st.handle.mavlink_client_url, st.clock)
+        try:
+            with pytest.raises(BackendError, match="PX4 only.*--backend pymavlink"):
+                backend.connect()
+        finally:
+            backend.close()
+
+
 def test_mocap_dropout_zeroes_velocity_then_lands() -> None:
     with sitl_stack("px4") as st:
         backend = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
