@@ -12,10 +12,11 @@
   :class:`MocapSubscriber`) it is event-driven: a pose is forwarded from the subscriber's
   callback as it arrives, once ``1/rate_hz`` has passed since the last one sent, so it adds
   no latency and no waiting thread; other sources are polled on the injected clock. Each
-  *new* pose is sent once, converted ENU/FLU
-  → NED/FRD with :mod:`rhtl.frames`, as ODOMETRY (with velocity) or
-  VISION_POSITION_ESTIMATE (before a velocity exists). A stale pose is not repeated: the
-  autopilot's estimator must see the gap and fail safe on its own.
+  *new* pose is sent once, converted ENU/FLU → NED/FRD with :mod:`rhtl.frames`; the backend
+  turns it into the ODOMETRY its autopilot's receiver fuses (:meth:`onboard.dialect.AutopilotDialect.odometry`:
+  PX4 LOCAL_NED, ArduPilot LOCAL_FRD, ``estimator_type`` VISION), and skips the first pose,
+  which has no velocity yet. A stale pose is not repeated: the autopilot's estimator must
+  see the gap and fail safe on its own.
 """
 
 from __future__ import annotations
