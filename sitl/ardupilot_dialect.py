@@ -215,7 +215,7 @@ class ArduPilotDialect:
         elif mode == RTL:
             assert self.home is not None
             core.rtl(self.home.pos_enu_m, self.params.value("RTL_ALT") / 100.0)
-        elif mode == ALT_HOLD and core.in_air:
+        elif mode == ALT_HOLD and core.in_air:  # FS_EKF_ACTION 2: no pilot, sticks centred
             core.follow_external(FlightTarget(vel_enu_mps=(0.0, 0.0, 0.0)))
         else:  # GUIDED, LOITER, BRAKE, STABILIZE on the ground: hold where we are
             core.hold()

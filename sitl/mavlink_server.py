@@ -21,9 +21,12 @@ Design decisions:
   GCS failsafes.
 * SETUP_SIGNING installs, changes or clears the key on every link as the flavour allows;
   the key survives a reboot (PX4 keeps it on the SD card, ArduPilot in its storage).
-* MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (param1 = 1, disarmed): the ACK, then 1.5 s of silence,
-  then a boot — stored parameters become active, origin, home and stream requests are gone.
-* GNSS: the receiver is always there (GPS_RAW_INT); indoors it reports no fix.
+* MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (param1 = 1): refused while armed (PX4 Commander
+  ``VEHICLE_CMD_PREFLIGHT_REBOOT_SHUTDOWN``, ArduPilot ``GCS_MAVLINK::handle_preflight_reboot``),
+  else the ACK, then 1.5 s of silence (an emulation choice; a real boot takes longer), then
+  a boot — stored parameters become active, origin, home and stream requests are gone.
+* GNSS: the receiver is always there, so GPS_RAW_INT is sent (PX4 ``GPS_RAW_INT.hpp`` on
+  every receiver update; ArduPilot's EXTENDED_STATUS group); indoors it reports no fix.
 * All times (``time_boot_ms``, TIMESYNC) are the simulated clock.
 """
 

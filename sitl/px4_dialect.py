@@ -216,7 +216,9 @@ class Px4Dialect:
             ev_hgt=bool(ev & EKF2_EV_CTRL_VPOS) and p.int_value("EKF2_HGT_REF") == EKF2_HGT_REF_VISION,
             gps_pos=bool(p.int_value("EKF2_GPS_CTRL") & 1),
             mag_yaw=p.int_value("EKF2_MAG_TYPE") != EKF2_MAG_TYPE_NONE,
-            ev_timeout_s=0.4,  # EV samples older than the fusion horizon are not fused
+            # an emulation constant: vision stops aiding 0.4 s after the last sample; the
+            # estimate then dead-reckons for EKF2_NOAID_TOUT (Ekf::controlEvPosFusion)
+            ev_timeout_s=0.4,
             no_aid_timeout_s=p.value("EKF2_NOAID_TOUT") / 1e6,
             frd_pose_clears_yaw_align=True,
             global_needs_yaw_align=True,
