@@ -78,8 +78,11 @@ def test_px4_flies_a_path_with_turns_inside_current_union_target(tmp_path: Path)
 
     log = mavutil.mavlink_connection(str(tlog))
     kinds: dict[str, int] = {}
+    armed_seen = False  # MAVProxy's console counts a copter's flight time armed, on VFR_HUD
     while (m := log.recv_match()) is not None:
         kinds[m.get_type()] = kinds.get(m.get_type(), 0) + 1
+        armed_seen |= m.get_type() == "VFR_HUD" and log.motors_armed()
+    assert armed_seen
     assert kinds.get("SET_POSITION_TARGET_LOCAL_NED", 0) >= 0.9 * stats.setpoints_sent
     assert kinds.get("ODOMETRY", 0) > 100 and kinds.get("LOCAL_POSITION_NED", 0) > 10
     dump = shutil.which("mavlogdump.py")
