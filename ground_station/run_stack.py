@@ -5,7 +5,8 @@ Design decisions:
 * With ``--sitl`` the bundled SITL and the vision process run as child processes
   (:mod:`rhtl.processes`) on free loopback ports chosen here. The SITL starts with the
   lab's parameter set (``onboard/params/px4_mocap.params``: a vehicle a lab has
-  configured), and sends nothing to a ground station unless ``--gcs URL`` asks for it. Zenoh peers do not
+  configured), and sends nothing to a ground station unless ``--gcs URL`` asks for it.
+  Zenoh peers do not
   route for each other, so every pair gets a direct link: the SITL listens, this process
   listens too and connects to the SITL, the vision process connects to both. On a real
   flight this process listens on ``--zenoh-listen`` and the vision process and the Optitrack
