@@ -171,7 +171,7 @@ def test_mavsdk_backend_says_it_flies_px4_only() -> None:
     with sitl_stack("ardupilot") as st:
         backend = MavsdkBackend(st.handle.mavlink_client_url, st.clock)
         try:
-            with pytest.raises(BackendError, match="PX4 only.*--backend pymavlink"):
+            with pytest.raises(BackendError, match=r"PX4 only.*--backend pymavlink"):
                 backend.connect()
         finally:
             backend.close()
