@@ -1,116 +1,31 @@
 """The flight interface against the bundled SITL over real MAVLink/UDP and zenoh:
 PX4 and ArduPilot flavours, the MAVSDK backend, mocap dropout, geocage, signing, and
-``rhtl fly`` end to end. Every test starts its own SITL on free ports and stops it."""
+``rhtl fly`` end to end. Every test starts its own SITL on free ports and stops it, indoors
+and configured as a lab configures its vehicle (the shipped mocap parameter set)."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
+import re
 import shutil
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import pytest
+from flight_stack import KEY, MISSION, MISSION_PATH, SPEED, airborne, interface, serious, sitl_stack
 
 from onboard.backend import BackendError
-from onboard.flight_interface import FlightAborted, FlightInterface
+from onboard.flight_interface import FlightAborted
 from onboard.mavlink_backend import MavlinkBackend
-from onboard.mocap_forwarder import MocapSubscriber
+from onboard.mocap_forwarder import MocapForwarder, MocapSubscriber
 from onboard.safety import State
-from rhtl import keys
-from rhtl.clock_source import follow_sim_clock
 from rhtl.messages import MocapPose
-from rhtl.mission import load_mission
-from rhtl.zenoh_config import open_session
-from sitl.testing import start_sitl
 
-ROOT = Path(__file__).resolve().parents[2]
-MISSION_PATH = ROOT / "missions" / "paper.toml"
-MISSION = load_mission(MISSION_PATH)
-SPEED = 2.0  # slow enough that a loaded 2-core CI box does not starve the 100 ms mocap watchdog
-KEY = "rhtl-test-signing-passphrase"
-
-pytestmark = pytest.mark.timeout(120)
-
-
-def serious(failsafes: tuple[dict[str, Any], ...]) -> list[dict[str, Any]]:
-    """Failsafes other than a brief motion-capture blip (zero velocity for a few setpoints).
-    At --speed 2 the 100 ms watchdog is 50 ms of wall time, which a loaded CI box can
-    exceed between two processes; an abort (mocap_lost, 500 ms) still counts."""
-    return [f for f in failsafes if f["kind"] != "mocap_stale"]
-
-
-@dataclass
-class Stack:
-    handle: Any
-    session: Any
-    clock: Any
-    poses: MocapSubscriber
-    setpoints: list[dict[str, Any]]
-    status: list[dict[str, Any]]
-
-
-@contextlib.contextmanager
-def sitl_stack(autopilot: str = "px4", extra: tuple[str, ...] = ()) -> Iterator[Stack]:
-    handle = start_sitl(
-        MISSION_PATH, speed=SPEED, autopilot=autopilot, extra_args=extra, timeout_s=30
-    )
-    try:
-        session = open_session(connect=[handle.zenoh_endpoint])
-        try:
-            clock, _clock_sub = follow_sim_clock(session, 20.0)
-            poses = MocapSubscriber(session, clock)
-            assert poses.wait_first(10.0) is not None, "no mocap pose from the SITL"
-            setpoints: list[dict[str, Any]] = []
-            status: list[dict[str, Any]] = []
-            subs = [
-                session.declare_subscriber(
-                    keys.flight_setpoint(),
-                    lambda s: setpoints.append(json.loads(s.payload.to_bytes())),
-                ),
-                session.declare_subscriber(
-                    keys.flight_status(), lambda s: status.append(json.loads(s.payload.to_bytes()))
-                ),
-            ]
-            yield Stack(handle, session, clock, poses, setpoints, status)
-            for sub in subs:
-                sub.undeclare()
-            clock.close()
-        finally:
-            session.close()
-    finally:
-        handle.stop()
-
-
-def interface(st: Stack, backend: Any, pose_source: Any = None, **kw: Any) -> FlightInterface:
-    return FlightInterface(
-        backend,
-        MISSION.grid,
-        MISSION.vehicle.altitude_m,
-        st.clock,
-        pose_source or st.poses,
-        session=st.session,
-        **kw,
-    )
-
-
-@contextlib.contextmanager
-def airborne(st: Stack, backend: Any, **kw: Any) -> Iterator[FlightInterface]:
-    """A flight interface (see :func:`interface`) that has taken off; on the way out it
-    lands and closes ``backend``, whatever happened."""
-    fi = interface(st, backend, **kw)
-    try:
-        fi.take_off()
-        yield fi
-    finally:
-        fi.land()
-        backend.close()
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
 
 def test_px4_flies_a_path_with_turns_inside_current_union_target(tmp_path: Path) -> None:
@@ -163,8 +78,11 @@ def test_px4_flies_a_path_with_turns_inside_current_union_target(tmp_path: Path)
 
     log = mavutil.mavlink_connection(str(tlog))
     kinds: dict[str, int] = {}
+    armed_seen = False  # MAVProxy's console counts a copter's flight time armed, on VFR_HUD
     while (m := log.recv_match()) is not None:
         kinds[m.get_type()] = kinds.get(m.get_type(), 0) + 1
+        armed_seen |= m.get_type() == "VFR_HUD" and log.motors_armed()
+    assert armed_seen
     assert kinds.get("SET_POSITION_TARGET_LOCAL_NED", 0) >= 0.9 * stats.setpoints_sent
     assert kinds.get("ODOMETRY", 0) > 100 and kinds.get("LOCAL_POSITION_NED", 0) > 10
     dump = shutil.which("mavlogdump.py")
@@ -176,6 +94,37 @@ def test_px4_flies_a_path_with_turns_inside_current_union_target(tmp_path: Path)
             timeout=60,
         )
         assert out.returncode == 0 and "COMMAND_ACK" in out.stdout
+    # what a ground station shows: the vehicle's modes, VFR_HUD; no GNSS fix indoors, so
+    # mavflighttime.py (which reads only GPS_RAW_INT with a 3D fix) finds no flight
+    assert kinds.get("VFR_HUD", 0) > 5 and kinds.get("GPS_RAW_INT", 0) > 0
+    modes = _tool("mavflightmodes.py", str(tlog))
+    assert modes is None or ("OFFBOARD" in modes and "AUTO.LAND" in modes)
+    flight = _tool("mavflighttime.py", "--groundspeed", "0.2", str(tlog))
+    assert flight is None or "Total time in air: 0:00" in flight
+
+
+def _tool(name: str, *args: str) -> str | None:
+    """stdout of one of pymavlink's log tools (None if it is not installed)."""
+    path = shutil.which(name)
+    if path is None:
+        return None
+    out = subprocess.run([sys.executable, path, *args], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_outdoors_the_tlog_gives_mavflighttime_a_flight(tmp_path: Path) -> None:
+    tlog = tmp_path / "outdoor.tlog"
+    with sitl_stack("px4", lab=False, extra=("--gps", "--param", "MIS_TAKEOFF_ALT=1.2")) as st:
+        backend = MavlinkBackend(st.handle.mavlink_client_url, st.clock, tlog_path=str(tlog))
+        with airborne(st, backend) as fi:
+            for cell in ((3, 2), (3, 3), (3, 4), (3, 5)):
+                fi.fly_to(cell)
+        assert st.handle.truth()["estimator"]["aiding"] == "gps"  # no vision fusion: EV_CTRL 0
+    flight = _tool("mavflighttime.py", "--groundspeed", "0.2", str(tlog))
+    if flight is not None:
+        m = re.search(r"Total time in air: (\d+):(\d+)", flight)
+        assert m is not None and 60 * int(m[1]) + int(m[2]) >= 1, flight
 
 
 def test_ardupilot_flavour_flies_in_guided() -> None:
@@ -191,12 +140,13 @@ def test_ardupilot_flavour_flies_in_guided() -> None:
 
 
 def test_forwarded_mocap_feeds_an_estimator_that_requires_external_vision() -> None:
-    with sitl_stack("px4", extra=("--require-ev",)) as st:
+    with sitl_stack("px4") as st:
         # without forwarding the estimator has no position: the interface refuses to arm
         silent = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
         fi = interface(st, silent, forward_mocap=False, ready_timeout_s=4.0)
-        with pytest.raises(FlightAborted, match="health"):
+        with pytest.raises(FlightAborted, match="estimator to report a local position"):
             fi.take_off()
+        assert not st.handle.truth()["armed"]
         silent.close()
         backend = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
         with airborne(st, backend) as fi:
@@ -213,6 +163,18 @@ def test_mavsdk_backend_flies_too() -> None:
             assert backend.telemetry().offboard
             assert fi.fly_to((3, 2)).cell == (3, 2)
         assert fi.state == State.DISARMED and serious(fi.stats.failsafes) == []
+
+
+def test_mavsdk_backend_says_it_flies_px4_only() -> None:
+    from onboard.mavsdk_backend import MavsdkBackend
+
+    with sitl_stack("ardupilot") as st:
+        backend = MavsdkBackend(st.handle.mavlink_client_url, st.clock)
+        try:
+            with pytest.raises(BackendError, match=r"PX4 only.*--backend pymavlink"):
+                backend.connect()
+        finally:
+            backend.close()
 
 
 def test_mocap_dropout_zeroes_velocity_then_lands() -> None:
@@ -301,7 +263,7 @@ def test_geocage_lands_a_vehicle_outside_the_grid() -> None:
     with sitl_stack("px4") as st:
         backend = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
         poses = ShiftedPoses(st.poses, shift_m=8.0)  # 3.9 m + 8 m > 6.6 m + 0.3 m margin
-        with airborne(st, backend, pose_source=poses, forward_mocap=False) as fi:
+        with airborne(st, backend, pose_source=poses) as fi:
             poses.armed.set()
             with pytest.raises(FlightAborted, match="outside the geocage"):
                 fi.hold(5.0)
@@ -312,17 +274,21 @@ def test_geocage_lands_a_vehicle_outside_the_grid() -> None:
 def test_signed_link_works_and_unsigned_is_refused() -> None:
     with sitl_stack("px4", extra=("--signing-key", KEY)) as st:
         signed = MavlinkBackend(st.handle.mavlink_client_url, st.clock, signing_key=KEY)
+        forwarder = MocapForwarder(signed, st.poses, st.clock)
         try:
+            signed.connect()
+            forwarder.start()
             signed.wait_ready()
             signed.arm()
             assert signed.telemetry().armed
             signed.disarm()
             assert not signed.telemetry().armed
         finally:
+            forwarder.stop()
             signed.close()
         unsigned = MavlinkBackend(st.handle.mavlink_client_url, st.clock)
         try:
-            unsigned.wait_ready()  # heartbeats and (signed) telemetry still arrive
+            unsigned.connect()  # heartbeats and (signed) telemetry still arrive
             with pytest.raises(BackendError, match="ARM"):
                 unsigned.arm(timeout_s=2.0)
             assert not st.handle.truth()["armed"]
