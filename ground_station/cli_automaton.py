@@ -29,6 +29,7 @@ from ground_station.planner.ltl.external import (
     NeverClaimError,
     run_external,
 )
+from rhtl.cli_usage import OneLineParser
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +47,7 @@ class _BadInput(Exception):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="rhtl automaton",
         description="Translate an LTL formula to a Büchi automaton, or an scLTL formula to a DFA.",
     )

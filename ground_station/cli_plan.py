@@ -28,13 +28,14 @@ import time
 
 from ground_station.grid_world import GridWorld, TimedTriggerError
 from ground_station.planner.controller import HEURISTICS, RecedingHorizonController, Unsatisfiable
+from rhtl.cli_usage import OneLineParser
 from rhtl.mission import MissionError, load_mission
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_NO_PROGRESS = 0, 2, 3, 4
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="rhtl plan", description="Run the receding-horizon planner on the grid (no physics)."
     )
     p.add_argument("mission", help="mission TOML file")

@@ -15,11 +15,17 @@ Design decisions:
   recording made before decisions carried it counts as deferring nothing.
 * Exit status: 0 every decision reproduced, 1 a difference, 2 bad input (no recording,
   unreadable file, mission invalid).
+* A recording cut short (the run was killed) replays up to its last complete message:
+  the report says how many messages were recovered and how many bytes were lost
+  (``recovered``).
+* ``--plot`` writes ``replay.png`` beside the recording and never overwrites the flight's
+  own ``trajectory.png``; the cell path ends where motion capture last put the vehicle.
+* ``--live [PORT]`` serves the recording over Foxglove's WebSocket protocol while the
+  replay runs (:mod:`ground_station.replay_live`).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import sys
@@ -35,12 +41,16 @@ from ground_station.mission_runner import (
     sensed_to_json,
     sensed_window,
 )
-from ground_station.recording import Recording, RecordingError, read_recording
+from ground_station.recording_reader import Recording, RecordingError, read_recording
+from rhtl.cli_usage import OneLineParser
 from rhtl.grid import Cell
 from rhtl.messages import MocapPose, Observation
 from rhtl.mission import Mission, MissionError, load_mission, parse_mission
 
 log = logging.getLogger(__name__)
+
+REPLAY_PLOT = "replay.png"
+LIVE_PORT = 8765  # Foxglove's default WebSocket port
 
 COMPARED_FIELDS = (
     "cell",
@@ -88,7 +98,6 @@ def _same(a: Any, b: Any) -> bool:
 def replay_decisions(mission: Mission, rec: Recording, controller: Controller) -> ReplayReport:
     """Feed the recorded inputs of every decision to ``controller``, compare the outputs."""
     report = ReplayReport(decisions=len(rec.decisions))
-    poses: dict[Any, MocapPose] = {p.t_s: p for p in rec.poses}
     observations: dict[Any, Observation] = {(o.frame_seq, o.t_s): o for o in rec.observations}
     grid = mission.grid
     for d in rec.decisions:
@@ -105,7 +114,9 @@ def replay_decisions(mission: Mission, rec: Recording, controller: Controller) -
 
         # the cell, from the recorded motion-capture pose
         recorded_cell = tuple(d["input_cell"])
-        pose = poses.get(d.get("pose_t_s")) if d.get("pose_t_s") is not None else None
+        pose: MocapPose | None = (
+            rec.pose_at(float(d["pose_t_s"])) if d.get("pose_t_s") is not None else None
+        )
         if pose is None:
             return differ("input pose", f"pose at t={d.get('pose_t_s')}", "not in the recording")
         mocap_cell = grid.cell_at_enu_m(pose.pos_enu_m[0], pose.pos_enu_m[1])
@@ -198,12 +209,20 @@ def track_enu_m(rec: Recording) -> list[tuple[float, float]]:
     return [(p.pos_enu_m[0], p.pos_enu_m[1]) for p in rec.poses]
 
 
-def visited_cells(decisions: Sequence[Mapping[str, Any]]) -> list[Cell]:
+def visited_cells(
+    decisions: Sequence[Mapping[str, Any]], last_cell: Cell | None = None
+) -> list[Cell]:
+    """The cells decisions were taken in, then the cell the last one sent the vehicle to
+    when ``last_cell`` (where motion capture last saw it) says it got there."""
     cells: list[Cell] = []
     for d in decisions:
         c = (d["input_cell"][0], d["input_cell"][1])
         if not cells or cells[-1] != c:
             cells.append(c)
+    if decisions and last_cell is not None:
+        nxt = decisions[-1].get("next_cell")
+        if nxt is not None and tuple(nxt) == last_cell and cells[-1] != last_cell:
+            cells.append(last_cell)
     return cells
 
 
@@ -235,13 +254,21 @@ def draw_trajectory(
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="rhtl replay",
         description="Re-run the planner on a recorded flight and check every decision.",
     )
     ap.add_argument("run_dir", type=Path, help="a run directory (with run.mcap) or an .mcap file")
     ap.add_argument(
-        "--plot", action="store_true", help="redraw DIR/trajectory.png from the recording"
+        "--plot", action="store_true", help="draw DIR/replay.png (beside the recording) from it"
+    )
+    ap.add_argument(
+        "--live",
+        nargs="?",
+        type=int,
+        const=LIVE_PORT,
+        metavar="PORT",
+        help=f"serve the recording over Foxglove WebSocket while replaying (default port {LIVE_PORT})",
     )
     ap.add_argument(
         "--mission", type=Path, help="use this mission file instead of the recorded one"
@@ -249,9 +276,16 @@ def main(argv: list[str]) -> int:
     ap.add_argument(
         "--heuristic", choices=("adaptive", "manhattan"), help="override the recorded heuristic"
     )
-    args = ap.parse_args(argv)
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
     return run_replay(
-        args.run_dir, plot=args.plot, mission_path=args.mission, heuristic=args.heuristic
+        args.run_dir,
+        plot=args.plot,
+        mission_path=args.mission,
+        heuristic=args.heuristic,
+        live_port=args.live,
     )
 
 
@@ -263,6 +297,7 @@ def run_replay(
     heuristic: str | None = None,
     controller_factory: Callable[[Mission, str], Controller] = default_controller_factory,
     out: Any = None,
+    live_port: int | None = None,
 ) -> int:
     out = out or sys.stdout
     try:
@@ -271,6 +306,16 @@ def run_replay(
     except (RecordingError, MissionError) as exc:
         print(f"rhtl replay: {exc}", file=sys.stderr)
         return 2
+    if not rec.complete:
+        print(f"rhtl replay: {rec.recovery_note()}", file=sys.stderr)
+    if live_port is not None:
+        from ground_station.replay_live import serve_recording
+
+        try:
+            serve_recording(rec, mission, live_port, out=sys.stderr)
+        except OSError as exc:
+            print(f"rhtl replay: --live {live_port}: {exc}", file=sys.stderr)
+            return 2
     h = heuristic or rec.metadata.get("run", {}).get("heuristic", "adaptive")
     try:
         controller = controller_factory(mission, h)
@@ -284,15 +329,26 @@ def run_replay(
             f"the planner source changed since the recording (fingerprint {recorded_fp} then, "
             f"{planner_fingerprint()} now): differences may come from the code, not the flight"
         )
+    if not rec.complete:
+        report.notes.append(rec.recovery_note())
     doc = report.to_json()
     doc["heuristic"] = h
+    doc["recovered"] = {
+        "complete": rec.complete,
+        "messages": rec.messages,
+        "unread_bytes": rec.unread_bytes,
+        "damage": rec.damage,
+    }
     if plot:
         run_path = rec.path.parent
+        last = rec.poses[-1].pos_enu_m if rec.poses else None
         png = draw_trajectory(
             mission,
-            visited_cells(rec.decisions),
+            visited_cells(
+                rec.decisions, None if last is None else mission.grid.cell_at_enu_m(last[0], last[1])
+            ),
             track_enu_m(rec),
-            run_path / "trajectory.png",
+            run_path / REPLAY_PLOT,
             title=f"{mission.name} (replayed)",
             sensed=sensed_requests(rec.decisions),
         )

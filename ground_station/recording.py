@@ -1,328 +1,400 @@
-"""Recording a run to MCAP, and reading it back for replay.
+"""Recording a run to MCAP (and serving it live) through Foxglove's SDK.
 
 Design decisions:
 
-* One MCAP file per run (``DIR/run.mcap``), written with the ``mcap`` package, zstd chunks.
-  Every channel uses JSON message encoding with a JSON Schema, so Foxglove shows every field
-  without plugins; mocap poses use the ``foxglove.PoseInFrame`` layout (plus ``seq``) and
-  camera frames ``foxglove.CompressedImage`` (JPEG, base64 as Foxglove's JSON encoding of
-  bytes expects), so the 3D and image panels work out of the box.
-* Topics are the zenoh key expressions of :mod:`rhtl.keys`, so a reader knows where a
-  message came from. ``log_time`` is the mission clock (the SITL's simulated clock, or the
-  wall clock on a real flight) when the message reached the recorder; ``publish_time`` is the
-  message's own time stamp (capture, exposure or decision time) where it has one.
-* The recorder subscribes on the session the caller opened (zenoh callbacks only enqueue;
-  one writer thread encodes and writes, so a slow disk never stalls zenoh). Camera frames are
-  downsampled (every ``frame_every``-th) before anything is copied or encoded.
-* Things the process itself produces (planner decisions, run metadata, the mission file)
-  are written directly with :meth:`RunRecorder.write_json` / attachments, not round-tripped
-  through zenoh, so replay never depends on delivery of a local publication.
+* One writer, ``foxglove-sdk``: a :class:`foxglove.Context` per recorder with two sinks,
+  the MCAP file (``DIR/run.mcap``) and, with ``live_port``, Foxglove's WebSocket server, so
+  the file and the live view carry the same channels. Foxglove's well-known schemas
+  (protobuf, written by the SDK, :mod:`ground_station.foxglove_scene`) for what Foxglove
+  draws: ``/tf`` the vehicle (``FrameTransform`` enu → base_link, one a pose),
+  ``/tf_static`` the camera mount, ``/scene/*`` the grid, requests, sensing window, local
+  plan and flown path (``SceneUpdate``), ``/camera/image`` (``CompressedImage``, JPEG) and
+  ``/camera/calibration``, ``/events`` (``Log``). rhtl's own channels (JSON, topics are the
+  zenoh keys of :mod:`rhtl.keys`) keep what only rhtl reads: decisions, observations,
+  setpoints, flight status, the SITL's floor truth, run events.
+* ``log_time`` is UTC: the wall clock when the recorder started, minus the mission clock
+  then, plus the mission clock (:class:`~ground_station.foxglove_scene.TimeBase`; the
+  mapping is the ``time`` metadata record, written first). At ``--speed 1`` it is the wall
+  clock, so the MCAP and the autopilot's ``.tlog`` line up.
+* **A record that survives a crash** (``kill -9``): chunks are small and the writer thread
+  finishes the current chunk (:meth:`MCAPWriter.flush`) every ``FLUSH_WALL_S`` of wall time
+  or ``FLUSH_MISSION_S`` of mission time, whichever comes first, so at most that much plus
+  the queue is lost; the mission file and run metadata are written at the start (they are
+  data-section records), not at close. :mod:`ground_station.recording_reader` reads a
+  truncated file up to its last complete chunk.
+* **Only what decodes is recorded**: a message from zenoh is decoded (and validated) before
+  it is queued; what does not decode is counted per topic (``rejected``, also in the
+  ``recorder`` metadata at close) and never written, so a peer publishing garbage on
+  ``flight/setpoint`` cannot make the file unreadable for replay.
+* zenoh callbacks only enqueue; one writer thread encodes and logs (the SDK writes from
+  it), pausing between batches so it never holds the GIL for long (the setpoint and
+  motion-capture threads must answer in milliseconds). Camera frames are downsampled
+  (every ``frame_every``-th) before anything is copied. An exception while writing one
+  message is logged and counted (``errors``), never the end of the thread.
 """
 
 from __future__ import annotations
 
-import base64
 import contextlib
 import json
 import logging
+import math
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
+import foxglove
+from foxglove import Channel, Context, Schema
+from foxglove.channels import (
+    CameraCalibrationChannel,
+    CompressedImageChannel,
+    FrameTransformChannel,
+    LogChannel,
+    SceneUpdateChannel,
+)
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
+from ground_station import foxglove_scene as fx
 from rhtl import keys
 from rhtl.clock import Clock
+from rhtl.grid import Cell
 from rhtl.messages import CameraFrame, FloorTruth, MessageError, MocapPose, Observation
+from rhtl.mission import Mission
 
 log = logging.getLogger(__name__)
 
 RECORDING_NAME = "run.mcap"
 JPEG_QUALITY = 85  # camera frames: the SITL's sensor noise makes PNG ~100 kB a frame, JPEG ~15 kB
 MISSION_ATTACHMENT = "mission.toml"
+TIME_METADATA = "time"
 
-_TIME = {
-    "type": "object",
-    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
-}
-_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
-_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
-_CELL = {"type": ["array", "null"], "items": {"type": "integer"}, "minItems": 2, "maxItems": 2}
+CHUNK_BYTES = 256 * 1024  # target uncompressed chunk; a flush usually ends a chunk first
+FLUSH_WALL_S = 0.25
+FLUSH_MISSION_S = 0.5
+STATIC_EVERY_WALL_S = 2.0  # the grid, static requests, mount: again for late live viewers
+PATH_EVERY_MISSION_S = 0.5
+MAX_FLIGHT_DOC_BYTES = 64 * 1024
 
-SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.PoseInFrame": {
-        "title": "foxglove.PoseInFrame",
-        "description": "Motion-capture rigid-body pose in the ENU frame (rhtl.messages.MocapPose)",
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "pose": {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}},
-            "seq": {"type": "integer"},
-            "t_s": {"type": "number", "description": "capture time, mission clock, exact"},
-        },
-    },
-    "foxglove.CompressedImage": {
-        "title": "foxglove.CompressedImage",
-        "description": "Downward camera frame (downsampled), JPEG",
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "data": {"type": "string", "contentEncoding": "base64"},
-            "format": {"type": "string"},
-            "seq": {"type": "integer"},
-        },
-    },
-    "rhtl.Observation": {
-        "title": "rhtl.Observation",
-        "description": "Cells labelled by the vision process in one frame; cells are [x, y, label, confidence]",
-        "type": "object",
-        "properties": {
-            "t_s": {"type": "number"},
-            "frame_seq": {"type": "integer"},
-            "vehicle_cell": _CELL,
-            "cells": {"type": "array", "items": {"type": "array"}},
-        },
-    },
-    "rhtl.FloorTruth": {
-        "title": "rhtl.FloorTruth",
-        "description": "SITL ground truth: [x, y, request] of every non-free floor cell",
-        "type": "object",
-        "properties": {
-            "t_s": {"type": "number"},
-            "labels": {"type": "array", "items": {"type": "array"}},
-        },
-    },
-    "rhtl.Decision": {
-        "title": "rhtl.Decision",
-        "description": "One planner decision with the inputs it was taken from",
-        "type": "object",
-        "properties": {
-            "step": {"type": "integer"},
-            "t_s": {"type": "number"},
-            "cell": _CELL,
-            "next_cell": _CELL,
-            "target_cell": _CELL,
-            "d_star": {"type": ["number", "null"]},
-            "status": {"type": "string"},
-            "reason": {"type": "string"},
-            "serviced": {"type": "array", "items": {"type": "string"}},
-            "plan_ms": {"type": "number"},
-            "arrival_t_s": {"type": "number"},
-            "observation_seq": {"type": ["integer", "null"]},
-            "sensed": {"type": "array", "items": {"type": "array"}},
-        },
-    },
-    "rhtl.Json": {"title": "rhtl.Json", "description": "Free-form JSON", "type": "object"},
-}
-
-# topic -> schema name, for the channels recorded from zenoh
-MOCAP_TOPIC = keys.mocap_pose()
+# Foxglove's channels
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+GRID_TOPIC = "/scene/grid"
+REQUESTS_TOPIC = "/scene/requests"
+WINDOW_TOPIC = "/scene/sensing_window"
+PLAN_TOPIC = "/scene/local_plan"
+PATH_TOPIC = "/scene/flown_path"
+CAMERA_TOPIC = "/camera/image"
+CALIBRATION_TOPIC = "/camera/calibration"
+EVENTS_TOPIC = "/events"
+# rhtl's channels (JSON): the zenoh keys
+MOCAP_TOPIC = TF_TOPIC  # the vehicle's poses
 OBSERVATION_TOPIC = keys.vision_observation()
 DECISION_TOPIC = keys.planner_decision()
 SETPOINT_TOPIC = keys.flight_setpoint()
 STATUS_TOPIC = keys.flight_status()
 FLOOR_TOPIC = keys.sim_floor()
-CAMERA_TOPIC = keys.camera_frame()
 RUN_TOPIC = "rhtl/run/event"
 
-
-def _ns(t_s: float) -> int:
-    return max(0, round(t_s * 1e9))
-
-
-def _stamp(t_s: float) -> dict[str, int]:
-    ns = _ns(t_s)
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-
-def pose_to_json(p: MocapPose) -> dict[str, Any]:
-    w, x, y, z = p.quat_enu_flu_wxyz
-    return {
-        "timestamp": _stamp(p.t_s),
-        "frame_id": "enu",
-        "pose": {
-            "position": dict(zip("xyz", p.pos_enu_m, strict=True)),
-            "orientation": {"x": x, "y": y, "z": z, "w": w},
-        },
-        "seq": p.seq,
-        "t_s": p.t_s,
-    }
+_JSON_CHANNELS = {
+    OBSERVATION_TOPIC: "rhtl.Observation",
+    DECISION_TOPIC: "rhtl.Decision",
+    SETPOINT_TOPIC: "rhtl.FlightSetpoint",
+    STATUS_TOPIC: "rhtl.FlightStatus",
+    FLOOR_TOPIC: "rhtl.FloorTruth",
+    RUN_TOPIC: "rhtl.RunEvent",
+}
+_TYPED_CHANNELS: dict[str, Callable[..., Any]] = {
+    TF_TOPIC: FrameTransformChannel,
+    TF_STATIC_TOPIC: FrameTransformChannel,
+    GRID_TOPIC: SceneUpdateChannel,
+    REQUESTS_TOPIC: SceneUpdateChannel,
+    WINDOW_TOPIC: SceneUpdateChannel,
+    PLAN_TOPIC: SceneUpdateChannel,
+    PATH_TOPIC: SceneUpdateChannel,
+    CAMERA_TOPIC: CompressedImageChannel,
+    CALIBRATION_TOPIC: CameraCalibrationChannel,
+    EVENTS_TOPIC: LogChannel,
+}
 
 
-def pose_json_bytes(p: MocapPose) -> bytes:
-    """:func:`pose_to_json` serialised, written out by hand: the recorder does this 120 times
-    a simulated second, and ``json.dumps`` of the nested dict costs five times more."""
-    ns = _ns(p.t_s)
-    (x, y, z), (qw, qx, qy, qz) = p.pos_enu_m, p.quat_enu_flu_wxyz
-    return (
-        f'{{"timestamp":{{"sec":{ns // 1_000_000_000},"nsec":{ns % 1_000_000_000}}},"frame_id":"enu",'
-        f'"pose":{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},'
-        f'"orientation":{{"x":{qx!r},"y":{qy!r},"z":{qz!r},"w":{qw!r}}}}},"seq":{p.seq},"t_s":{p.t_s!r}}}'
-    ).encode()
+def _finite(value: Any, depth: int = 0) -> bool:
+    if depth > 8:
+        return False
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _finite(v, depth + 1) for k, v in value.items())
+    if isinstance(value, list):
+        return all(_finite(v, depth + 1) for v in value)
+    return value is None or isinstance(value, str | int | bool)
 
 
-def pose_from_json(doc: dict[str, Any]) -> MocapPose:
-    ts, pos, q = doc["timestamp"], doc["pose"]["position"], doc["pose"]["orientation"]
-    return MocapPose(
-        t_s=float(doc["t_s"]) if "t_s" in doc else ts["sec"] + ts["nsec"] * 1e-9,
-        pos_enu_m=(pos["x"], pos["y"], pos["z"]),
-        quat_enu_flu_wxyz=(q["w"], q["x"], q["y"], q["z"]),
-        seq=int(doc.get("seq", 0)),
-    )
+def decode_flight_doc(data: bytes, topic: str) -> dict[str, Any]:
+    """A setpoint or flight-status message as the flight interface publishes it (a JSON
+    object of finite values, a setpoint with its ``t_s``, a status with a ``transition``
+    or ``failsafe`` object); raises :class:`MessageError` for anything else."""
+    if len(data) > MAX_FLIGHT_DOC_BYTES:
+        raise MessageError(f"{topic}: {len(data)} bytes, more than {MAX_FLIGHT_DOC_BYTES}")
+    try:
+        doc = json.loads(bytes(data).decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise MessageError(f"{topic}: not JSON ({exc})") from None
+    if not isinstance(doc, dict) or not _finite(doc):
+        raise MessageError(f"{topic}: expected a JSON object of finite values")
+    if topic == SETPOINT_TOPIC:
+        t = doc.get("t_s")
+        if isinstance(t, bool) or not isinstance(t, int | float):
+            raise MessageError(f"{topic}: expected a numeric t_s")
+    elif not any(isinstance(doc.get(k), dict) for k in ("transition", "failsafe")):
+        raise MessageError(f"{topic}: expected a 'transition' or 'failsafe' object")
+    return doc
 
 
-def frame_to_json(f: CameraFrame) -> dict[str, Any]:
+def frame_jpeg(f: CameraFrame) -> bytes:
     import cv2  # only a recording with camera frames needs OpenCV
 
     ok, jpeg = cv2.imencode(".jpg", f.image_bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not ok:
         raise MessageError("JPEG encoding failed")
-    return {
-        "timestamp": _stamp(f.t_s),
-        "frame_id": "camera",
-        "data": base64.b64encode(jpeg.tobytes()).decode("ascii"),
-        "format": "jpeg",
-        "seq": f.seq,
-    }
+    return jpeg.tobytes()
 
 
-@dataclass
-class _Channel:
-    topic: str
-    schema: str
-    id: int = -1
+_Item = tuple[str, Callable[[], Any], float]  # (topic, build the message, mission time)
 
 
 class RunRecorder:
-    """Writes one MCAP file; thread-safe. Use as a context manager or call :meth:`close`."""
+    """Writes one MCAP file (and serves it live with ``live_port``); thread-safe. Use as a
+    context manager or call :meth:`close`. ``mission`` enables the 3D scene."""
 
-    def __init__(self, path: Path, clock: Clock, *, frame_every: int = 10) -> None:
+    def __init__(
+        self,
+        path: Path,
+        clock: Clock,
+        *,
+        mission: Mission | None = None,
+        frame_every: int = 10,
+        live_port: int | None = None,
+        live_host: str = "127.0.0.1",
+        flush_wall_s: float = FLUSH_WALL_S,
+        flush_mission_s: float = FLUSH_MISSION_S,
+    ) -> None:
         if frame_every < 1:
             raise ValueError("frame_every must be >= 1")
         self.path = path
         self.clock = clock
+        self.mission = mission
         self.frame_every = frame_every
+        self.flush_wall_s = flush_wall_s
+        self.flush_mission_s = flush_mission_s
         self.batch = 200  # messages written before the writer pauses
         self.batch_pause_s = 0.01
         self.counts: dict[str, int] = {}
-        self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="rhtl")
-        self._schema_ids: dict[str, int] = {}
-        self._channels: dict[str, _Channel] = {}
-        self._queue: queue.SimpleQueue[
-            tuple[str, str, bytes | Callable[[], bytes], float, float] | None
-        ] = queue.SimpleQueue()
+        self.rejected: dict[str, int] = {}
+        self.errors = 0
+        self.flushes = 0
+        self.timebase = fx.TimeBase(time.time_ns() - round(clock.now_s() * 1e9))
+        self._context = Context()
+        self._mcap = foxglove.open_mcap(
+            path,
+            allow_overwrite=True,
+            context=self._context,
+            writer_options=MCAPWriteOptions(
+                chunk_size=CHUNK_BYTES, compression=MCAPCompression.Zstd, profile=""
+            ),
+        )
+        self._server = (
+            foxglove.start_server(
+                name="rhtl", host=live_host, port=live_port, context=self._context
+            )
+            if live_port is not None
+            else None
+        )
+        self._channels: dict[str, Any] = {}
+        self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
         self._subscribers: list[Any] = []
         self._frames_seen = 0
         self._lock = threading.Lock()
         self._written = threading.Condition()
-        self._attachments: list[tuple[str, str, bytes, int]] = []
-        self._metadata: list[tuple[str, dict[str, str]]] = []
         self._closed = False
+        self._sensed: dict[Cell, str] = {}
+        self._path_points: list[tuple[float, float, float]] = []
+        self._last_pose: MocapPose | None = None
+        self._calibrated: Any = None
+        self._mcap.write_metadata(
+            TIME_METADATA,
+            {
+                "utc_at_zero_ns": str(self.timebase.utc_at_zero_ns),
+                "rule": "log_time_ns = utc_at_zero_ns + round(mission_t_s * 1e9)",
+            },
+        )
         self._thread = threading.Thread(target=self._write_loop, name="mcap-writer", daemon=True)
         self._thread.start()
 
+    @property
+    def live_port(self) -> int | None:
+        return None if self._server is None else int(self._server.port)
+
     # -- channels
-    def _channel_id(self, topic: str, schema: str) -> int:
+    def _channel(self, topic: str) -> Any:
         ch = self._channels.get(topic)
         if ch is None:
-            sid = self._schema_ids.get(schema)
-            if sid is None:
-                data = json.dumps(SCHEMAS[schema]).encode()
-                sid = self._writer.register_schema(name=schema, encoding="jsonschema", data=data)
-                self._schema_ids[schema] = sid
-            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-            ch = self._channels[topic] = _Channel(topic, schema, cid)
-        return ch.id
+            if topic in _TYPED_CHANNELS:
+                ch = _TYPED_CHANNELS[topic](topic, context=self._context)
+            else:
+                name = _JSON_CHANNELS.get(topic, "rhtl.Json")
+                schema = Schema(
+                    name=name,
+                    encoding="jsonschema",
+                    data=json.dumps({"title": name, "type": "object"}).encode(),
+                )
+                ch = Channel(topic, schema=schema, message_encoding="json", context=self._context)
+            self._channels[topic] = ch
+        return ch
 
+    def _log(self, topic: str, msg: Any, t_s: float) -> None:
+        self._channel(topic).log(msg, log_time=self.timebase.ns(t_s))
+        with self._written:
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            self._written.notify_all()
+
+    def _reject(self, topic: str, exc: Exception) -> None:
+        with self._lock:
+            self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        log.debug("not recorded on %s: %s", topic, exc)
+
+    # -- the writer thread
     def _write_loop(self) -> None:
         # Work in batches with a pause between them: a thread that never waits takes the
         # GIL for whole switch intervals from the threads that must answer in milliseconds
         # (setpoints, motion capture), which then fall behind at high SITL speeds.
+        last_flush_wall = last_static_wall = -math.inf
+        last_flush_t = last_path_t = -math.inf
         while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            self._write_item(item)
-            n = 1
+            n = 0
             while n < self.batch:
                 try:
-                    item = self._queue.get_nowait()
+                    item = self._queue.get(timeout=0.05) if n == 0 else self._queue.get_nowait()
                 except queue.Empty:
                     break
                 if item is None:
                     return
                 self._write_item(item)
                 n += 1
-            time.sleep(self.batch_pause_s)
+            wall, t = time.monotonic(), self.clock.now_s()
+            if self.mission is not None and wall - last_static_wall >= STATIC_EVERY_WALL_S:
+                last_static_wall = wall
+                self._guard(self._write_static, t)
+            if self._path_points and t - last_path_t >= PATH_EVERY_MISSION_S:
+                last_path_t = t
+                self._guard(self._write_path, t)
+            if wall - last_flush_wall >= self.flush_wall_s or t - last_flush_t >= self.flush_mission_s:
+                last_flush_wall, last_flush_t = wall, t
+                self._guard(self._mcap.flush)
+                self.flushes += 1
+            if n:
+                time.sleep(self.batch_pause_s)
 
-    def _write_item(self, item: tuple[str, str, bytes | Callable[[], bytes], float, float]) -> None:
-        topic, schema, data, log_t, pub_t = item
+    def _guard(self, fn: Callable[..., Any], *args: Any) -> None:
         try:
-            payload = data() if callable(data) else data
+            fn(*args)
+        except Exception as exc:  # one bad message must not end the recording
+            self.errors += 1
+            log.warning("recorder: %s: %s", getattr(fn, "__name__", fn), exc)
+
+    def _write_item(self, item: _Item) -> None:
+        topic, build, t_s = item
+        try:
+            msg = build()
         except (MessageError, ValueError) as exc:
-            log.warning("dropping a message on %s: %s", topic, exc)
+            self._reject(topic, exc)
             return
-        cid = self._channel_id(topic, schema)
-        n = self.counts.get(topic, 0)
-        self._writer.add_message(
-            cid, log_time=_ns(log_t), data=payload, publish_time=_ns(pub_t), sequence=n
-        )
-        with self._written:
-            self.counts[topic] = n + 1
-            self._written.notify_all()
+        if msg is not None:
+            self._guard(self._log, topic, msg, t_s)
 
-    def wait_for_count(self, topic: str, n: int, timeout_wall_s: float) -> bool:
-        """Wait (wall time) until ``n`` messages on ``topic`` are written; True if they were."""
-        with self._written:
-            return self._written.wait_for(lambda: self.counts.get(topic, 0) >= n, timeout_wall_s)
+    def _write_static(self, t_s: float) -> None:
+        assert self.mission is not None
+        stamp = self.timebase.stamp(t_s)
+        self._log(GRID_TOPIC, fx.grid_scene(self.mission, stamp), t_s)
+        self._log(REQUESTS_TOPIC, fx.requests_scene(self.mission, stamp, self._sensed), t_s)
+        self._log(TF_STATIC_TOPIC, fx.camera_mount_transform(self.mission, stamp), t_s)
 
-    def _enqueue(
-        self, topic: str, schema: str, data: bytes | Callable[[], bytes], pub_t_s: float | None
-    ) -> None:
+    def _write_path(self, t_s: float) -> None:
+        self._log(PATH_TOPIC, fx.path_scene(self.timebase.stamp(t_s), self._path_points), t_s)
+
+    def _enqueue(self, topic: str, build: Callable[[], Any], t_s: float | None = None) -> None:
         if self._closed:
             return
-        now = self.clock.now_s()
-        self._queue.put((topic, schema, data, now, now if pub_t_s is None else pub_t_s))
+        self._queue.put((topic, build, self.clock.now_s() if t_s is None else t_s))
 
     # -- direct writes
-    def write_json(
-        self,
-        topic: str,
-        doc: dict[str, Any],
-        *,
-        schema: str = "rhtl.Json",
-        t_s: float | None = None,
-    ) -> None:
-        """Record a JSON document produced by this process."""
-        self._enqueue(topic, schema, json.dumps(doc, separators=(",", ":")).encode(), t_s)
+    def write_json(self, topic: str, doc: dict[str, Any], *, t_s: float | None = None) -> None:
+        """Record a JSON document produced by this process (at mission time ``t_s``, or
+        now)."""
+        data = json.dumps(doc, separators=(",", ":")).encode()
+        self._enqueue(topic, lambda: data, t_s)
+
+    def write_event(self, level: str, message: str, t_s: float | None = None) -> None:
+        """A line for Foxglove's log panel (``/events``)."""
+        t = self.clock.now_s() if t_s is None else t_s
+        self._enqueue(EVENTS_TOPIC, lambda: fx.log_message(self.timebase.stamp(t), level, message), t)
 
     def write_pose(self, pose: MocapPose) -> None:
-        self._enqueue(MOCAP_TOPIC, "foxglove.PoseInFrame", lambda: pose_json_bytes(pose), pose.t_s)
+        def build() -> Any:
+            p = pose.pos_enu_m
+            if not self._path_points or math.dist(self._path_points[-1], p) >= fx.PATH_SPACING_M:
+                self._path_points.append((p[0], p[1], p[2]))
+            return fx.vehicle_transform(pose, self.timebase.stamp(pose.t_s))
+
+        self._enqueue(TF_TOPIC, build)
 
     def write_observation(self, obs: Observation) -> None:
-        self._enqueue(OBSERVATION_TOPIC, "rhtl.Observation", obs.to_bytes, obs.t_s)
+        self._enqueue(OBSERVATION_TOPIC, obs.to_bytes)
 
     def write_decision(self, doc: dict[str, Any]) -> None:
-        self.write_json(DECISION_TOPIC, doc, schema="rhtl.Decision", t_s=doc.get("t_s"))
+        """A planner decision (rhtl's channel) and what it changes in the scene: the
+        sensing window, the local plan, the dynamic requests sensed, served requests."""
+        t = float(doc.get("t_s", self.clock.now_s()))
+        self.write_json(DECISION_TOPIC, doc, t_s=t)
+        if self.mission is None:
+            return
+        mission = self.mission
+        cell = doc.get("input_cell") or doc.get("cell")
+        plan = [tuple(c) for c in doc.get("local_plan") or []]
+
+        def scene() -> None:
+            stamp = self.timebase.stamp(t)
+            for x, y, lab in doc.get("sensed", []):
+                if lab in mission.dynamic_requests:
+                    self._sensed[(x, y)] = lab
+                elif lab == "free":
+                    self._sensed.pop((x, y), None)
+            if cell is not None:
+                self._log(WINDOW_TOPIC, fx.window_scene(mission, stamp, (cell[0], cell[1])), t)
+            self._log(PLAN_TOPIC, fx.plan_scene(mission, stamp, plan), t)
+            self._log(REQUESTS_TOPIC, fx.requests_scene(mission, stamp, self._sensed), t)
+            for r in doc.get("serviced", []):
+                self._log(EVENTS_TOPIC, fx.log_message(stamp, "info", f"served {r} at {cell}"), t)
+            if doc.get("status", "ok") != "ok":
+                text = f"planner {doc['status']}: {doc.get('reason', '')}"
+                self._log(EVENTS_TOPIC, fx.log_message(stamp, "warning", text), t)
+
+        self._enqueue(WINDOW_TOPIC, lambda: scene(), t)
 
     def attach(self, name: str, data: bytes, media_type: str = "text/plain") -> None:
-        """Attach a file (e.g. the mission TOML), written when the recording closes."""
+        """Attach a file (e.g. the mission TOML), written at once (it survives a crash)."""
+        ns = self.timebase.ns(self.clock.now_s())
         with self._lock:
-            self._attachments.append((name, media_type, data, _ns(self.clock.now_s())))
+            self._mcap.attach(
+                log_time=ns, create_time=ns, name=name, media_type=media_type, data=data
+            )
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        """A metadata record (string map), written when the recording closes."""
+        """A metadata record (string map), written at once."""
         with self._lock:
-            self._metadata.append((name, dict(data)))
+            self._mcap.write_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     # -- zenoh
     def subscribe(
@@ -336,7 +408,7 @@ class RunRecorder:
         frame_every: int | None = None,
     ) -> None:
         """Record mocap, observations, setpoints, flight status, floor truth and camera
-        frames from ``session`` (callbacks run on zenoh's threads and only enqueue). With
+        frames from ``session`` (callbacks run on zenoh's threads, decode, and enqueue). With
         ``mocap=False`` (``observations=False``) the caller feeds :meth:`write_pose`
         (:meth:`write_observation`) from a subscription it already has, e.g. to record what
         the runner used after re-stamping; ``frame_every`` overrides the constructor's (1 when
@@ -344,63 +416,96 @@ class RunRecorder:
         if frame_every is not None:
             self.frame_every = frame_every
 
-        def raw(topic: str, schema: str) -> Callable[[Any], None]:
+        def decoded(topic: str, decode: Callable[[bytes], Any], on: Callable[[Any], None]):
             def cb(sample: Any) -> None:
-                self._enqueue(topic, schema, sample.payload.to_bytes(), None)
+                try:
+                    value = decode(sample.payload.to_bytes())
+                except (MessageError, ValueError, OverflowError) as exc:
+                    self._reject(topic, exc)
+                    return
+                on(value)
 
             return cb
 
-        def pose_cb(sample: Any) -> None:
-            try:
-                self.write_pose(MocapPose.from_bytes(sample.payload.to_bytes()))
-            except MessageError as exc:
-                log.debug("bad pose: %s", exc)
+        def flight(topic: str) -> Callable[[Any], None]:
+            def on(doc: dict[str, Any]) -> None:
+                data = json.dumps(doc, separators=(",", ":")).encode()
+                self._enqueue(topic, lambda: data)
+                if topic == STATUS_TOPIC:
+                    self._status_event(doc)
 
-        def observation_cb(sample: Any) -> None:
-            data = sample.payload.to_bytes()
-            try:
-                obs = Observation.from_bytes(data)  # validated, then recorded as received
-            except MessageError as exc:
-                log.debug("bad observation: %s", exc)
-                return
-            self._enqueue(OBSERVATION_TOPIC, "rhtl.Observation", data, obs.t_s)
+            return on
 
-        def floor_cb(sample: Any) -> None:
-            data = sample.payload.to_bytes()
-            try:
-                truth = FloorTruth.from_bytes(data)
-            except MessageError:
-                return
-            self._enqueue(FLOOR_TOPIC, "rhtl.FloorTruth", data, truth.t_s)
+        def floor(truth: FloorTruth) -> None:
+            self._enqueue(FLOOR_TOPIC, truth.to_bytes)
 
         def frame_cb(sample: Any) -> None:
             self._frames_seen += 1
             if (self._frames_seen - 1) % self.frame_every:
                 return  # downsampled away before any copy
             data = sample.payload.to_bytes()
-
-            def encode() -> bytes:
-                return json.dumps(frame_to_json(CameraFrame.from_bytes(data))).encode()
-
             try:
-                t = CameraFrame.from_bytes(data).t_s
-            except MessageError:
+                frame = CameraFrame.from_bytes(data)
+            except (MessageError, ValueError) as exc:
+                self._reject(CAMERA_TOPIC, exc)
                 return
-            self._enqueue(CAMERA_TOPIC, "foxglove.CompressedImage", encode, t)
+            self._enqueue(CAMERA_TOPIC, lambda: self._frame_messages(frame))
 
         subs = [
-            *([(keys.mocap_pose(vehicle), pose_cb)] if mocap else []),
-            *([(keys.vision_observation(vehicle), observation_cb)] if observations else []),
-            (keys.flight_setpoint(vehicle), raw(SETPOINT_TOPIC, "rhtl.Json")),
-            (keys.flight_status(vehicle), raw(STATUS_TOPIC, "rhtl.Json")),
-            (keys.sim_floor(), floor_cb),
+            *(
+                [(keys.mocap_pose(vehicle), decoded(TF_TOPIC, MocapPose.from_bytes, self.write_pose))]
+                if mocap
+                else []
+            ),
+            *(
+                [
+                    (
+                        keys.vision_observation(vehicle),
+                        decoded(OBSERVATION_TOPIC, Observation.from_bytes, self.write_observation),
+                    )
+                ]
+                if observations
+                else []
+            ),
+            (
+                keys.flight_setpoint(vehicle),
+                decoded(
+                    SETPOINT_TOPIC,
+                    lambda b: decode_flight_doc(b, SETPOINT_TOPIC),
+                    flight(SETPOINT_TOPIC),
+                ),
+            ),
+            (
+                keys.flight_status(vehicle),
+                decoded(
+                    STATUS_TOPIC, lambda b: decode_flight_doc(b, STATUS_TOPIC), flight(STATUS_TOPIC)
+                ),
+            ),
+            (keys.sim_floor(), decoded(FLOOR_TOPIC, FloorTruth.from_bytes, floor)),
             *([(keys.camera_frame(vehicle), frame_cb)] if frames else []),
         ]
         for key, cb in subs:
             self._subscribers.append(session.declare_subscriber(key, cb))
 
+    def _status_event(self, doc: dict[str, Any]) -> None:
+        if "transition" in doc:
+            tr = doc["transition"]
+            level, text = "info", f"{tr.get('from')} -> {tr.get('to')}: {tr.get('reason', '')}"
+        else:
+            level, text = "warning", f"failsafe: {json.dumps(doc['failsafe'])}"
+        self.write_event(level, text)
+
+    def _frame_messages(self, frame: CameraFrame) -> Any:
+        stamp = self.timebase.stamp(frame.t_s)
+        now = self.clock.now_s()
+        if self.mission is not None and self._calibrated != frame.intrinsics:
+            self._calibrated = frame.intrinsics
+            cal = fx.camera_calibration(self.mission, frame.intrinsics, stamp)
+            self._log(CALIBRATION_TOPIC, cal, now)
+        return fx.jpeg_image(frame_jpeg(frame), stamp)
+
     def close(self) -> Path:
-        """Stop subscribing, write what is queued, finish the file."""
+        """Stop subscribing, write what is queued, finish the file, stop the server."""
         if self._closed:
             return self.path
         for sub in self._subscribers:
@@ -410,15 +515,21 @@ class RunRecorder:
         self._closed = True
         self._queue.put(None)
         self._thread.join()
+        if self._path_points:
+            self._guard(self._write_path, self.clock.now_s())
         with self._lock:
-            for name, media_type, data, t in self._attachments:
-                self._writer.add_attachment(
-                    create_time=t, log_time=t, name=name, media_type=media_type, data=data
-                )
-            for name, meta in self._metadata:
-                self._writer.add_metadata(name, meta)
-        self._writer.finish()
-        self._file.close()
+            self._mcap.write_metadata(
+                "recorder",
+                {
+                    "counts": json.dumps(self.counts, sort_keys=True),
+                    "rejected": json.dumps(self.rejected, sort_keys=True),
+                    "errors": str(self.errors),
+                    "flushes": str(self.flushes),
+                },
+            )
+            self._mcap.close()
+        if self._server is not None:
+            self._server.stop()
         return self.path
 
     def __enter__(self) -> RunRecorder:
@@ -426,82 +537,3 @@ class RunRecorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-# ----------------------------------------------------------------------------- reading
-
-
-class RecordingError(ValueError):
-    """A recording that cannot be read; ``str()`` is a one-line message."""
-
-
-@dataclass
-class Recording:
-    """Everything a run recorded, decoded, in log-time order per channel."""
-
-    path: Path
-    poses: list[MocapPose] = field(default_factory=list)
-    observations: list[Observation] = field(default_factory=list)
-    decisions: list[dict[str, Any]] = field(default_factory=list)
-    setpoints: list[dict[str, Any]] = field(default_factory=list)
-    statuses: list[dict[str, Any]] = field(default_factory=list)
-    floor: list[FloorTruth] = field(default_factory=list)
-    events: list[dict[str, Any]] = field(default_factory=list)
-    frame_count: int = 0
-    attachments: dict[str, bytes] = field(default_factory=dict)
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    topics: dict[str, int] = field(default_factory=dict)
-
-    @property
-    def mission_text(self) -> str | None:
-        data = self.attachments.get(MISSION_ATTACHMENT)
-        return data.decode("utf-8") if data is not None else None
-
-
-def iter_messages(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
-    """(topic, schema name, log_time ns, data) of every message, in log-time order."""
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            yield channel.topic, schema.name if schema else "", message.log_time, message.data
-
-
-def read_recording(path: Path) -> Recording:
-    """Decode a run's MCAP file. Raises :class:`RecordingError` naming the file."""
-    if path.is_dir():
-        path = path / RECORDING_NAME
-    if not path.is_file():
-        raise RecordingError(f"{path}: no such recording (expected the {RECORDING_NAME} of a run)")
-    rec = Recording(path=path)
-    try:
-        for topic, _schema, _t, data in iter_messages(path):
-            rec.topics[topic] = rec.topics.get(topic, 0) + 1
-            if topic == MOCAP_TOPIC:
-                rec.poses.append(pose_from_json(json.loads(data)))
-            elif topic == OBSERVATION_TOPIC:
-                rec.observations.append(Observation.from_bytes(data))
-            elif topic == DECISION_TOPIC:
-                rec.decisions.append(json.loads(data))
-            elif topic == SETPOINT_TOPIC:
-                rec.setpoints.append(json.loads(data))
-            elif topic == STATUS_TOPIC:
-                rec.statuses.append(json.loads(data))
-            elif topic == FLOOR_TOPIC:
-                rec.floor.append(FloorTruth.from_bytes(data))
-            elif topic == RUN_TOPIC:
-                rec.events.append(json.loads(data))
-            elif topic == CAMERA_TOPIC:
-                rec.frame_count += 1
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            for att in reader.iter_attachments():
-                rec.attachments[att.name] = bytes(att.data)
-            for meta in reader.iter_metadata():
-                rec.metadata[meta.name] = dict(meta.metadata)
-    except (MessageError, KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise RecordingError(f"{path}: malformed message ({exc})") from None
-    except Exception as exc:  # the mcap reader raises its own assorted errors on bad files
-        raise RecordingError(
-            f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})"
-        ) from None
-    return rec

@@ -14,6 +14,8 @@ import datetime as _dt
 from dataclasses import dataclass
 from pathlib import Path
 
+from rhtl.cli_usage import OneLineParser
+
 CAMERA_RATE_HZ = (
     30.0  # the SITL's default; a real camera at another rate only changes the recorded rate
 )
@@ -52,7 +54,7 @@ def _positive(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="rhtl run", description="Fly a whole mission end to end (SITL or real)."
     )
     ap.add_argument("mission", type=Path, help="mission TOML file")

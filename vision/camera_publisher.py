@@ -51,6 +51,7 @@ import numpy as np
 
 from rhtl import keys
 from rhtl.camera_model import CameraModel
+from rhtl.cli_usage import OneLineParser
 from rhtl.clock import Clock, EpochClock
 from rhtl.messages import CameraFrame, CameraIntrinsics
 
@@ -234,7 +235,7 @@ def load_calibration(text: str) -> CameraModel:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="rhtl camera", description="Publish a real downward camera on zenoh."
     )
     p.add_argument(

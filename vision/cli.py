@@ -38,7 +38,7 @@ class UsageError(ValueError):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(f"{self.prog}: {message}")
+        raise UsageError(f"{message} ({self.prog} --help for usage)")
 
 
 def _floats(text: str, n: int, option: str, what: str) -> tuple[float, ...]:

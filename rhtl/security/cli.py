@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from rhtl.cli_usage import OneLineParser
 from rhtl.security import SecurityError
 from rhtl.security.layout import MAVLINK_ROLES, ROLES
 
@@ -31,7 +32,7 @@ def _parse_hosts(items: Sequence[str]) -> dict[str, list[str]]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="rhtl security",
         description="Make a lab's security material: a certificate authority, a certificate "
         "and key per role, each role's zenoh TLS and access-control settings, and a MAVLink "

@@ -1,0 +1,228 @@
+"""Reading a run's MCAP file back, including the file of a run that crashed.
+
+Design decisions:
+
+* Sequential reading with ``mcap``'s :class:`~mcap.stream_reader.StreamReader` (chunk CRCs
+  checked), never the index: a run killed with ``kill -9`` leaves no summary section, no
+  footer and often half a chunk; the stream reader returns every record up to the last
+  complete one, and this module stops there and says so (:attr:`Recording.complete`,
+  :attr:`Recording.messages`, :attr:`Recording.unread_bytes`). A record length beyond the
+  file's size is damage, not a reason to allocate it.
+* Foxglove's well-known messages are decoded with the schema the file carries
+  (``mcap_protobuf``'s decoder: protobuf's dynamic messages built from the recorded
+  FileDescriptorSet), rhtl's own channels as JSON through :mod:`rhtl.messages`.
+* Poses come back from ``/tf`` (``enu`` → ``base_link``); their mission time is recovered
+  from the UTC stamp with the recording's ``time`` metadata. A decision names the pose it
+  used by mission time; :meth:`Recording.pose_at` looks it up through the same integer
+  nanoseconds the writer stamped, so no float comparison is involved.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from ground_station.foxglove_scene import VEHICLE_FRAME, TimeBase
+from ground_station.recording import (
+    CAMERA_TOPIC,
+    DECISION_TOPIC,
+    FLOOR_TOPIC,
+    MISSION_ATTACHMENT,
+    OBSERVATION_TOPIC,
+    RECORDING_NAME,
+    RUN_TOPIC,
+    SETPOINT_TOPIC,
+    STATUS_TOPIC,
+    TF_TOPIC,
+    TIME_METADATA,
+)
+from rhtl.messages import FloorTruth, MessageError, MocapPose, Observation
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be read; ``str()`` is a one-line message."""
+
+
+@dataclass
+class Recording:
+    """Everything a run recorded, decoded, in log-time order per channel."""
+
+    path: Path
+    poses: list[MocapPose] = field(default_factory=list)
+    observations: list[Observation] = field(default_factory=list)
+    decisions: list[dict[str, Any]] = field(default_factory=list)
+    setpoints: list[dict[str, Any]] = field(default_factory=list)
+    statuses: list[dict[str, Any]] = field(default_factory=list)
+    floor: list[FloorTruth] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    frame_count: int = 0
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    topics: dict[str, int] = field(default_factory=dict)
+    messages: int = 0  # messages read
+    complete: bool = True  # the file ended with its footer
+    unread_bytes: int = 0  # bytes after the last complete record (a crashed run)
+    damage: str = ""  # what stopped the reading, when not complete
+    timebase: TimeBase | None = None
+    _pose_by_ns: dict[int, MocapPose] = field(default_factory=dict, repr=False)
+
+    @property
+    def mission_text(self) -> str | None:
+        data = self.attachments.get(MISSION_ATTACHMENT)
+        return data.decode("utf-8") if data is not None else None
+
+    def pose_at(self, t_s: float) -> MocapPose | None:
+        """The recorded pose stamped at mission time ``t_s`` (as a decision names it)."""
+        if self.timebase is None:
+            return None
+        return self._pose_by_ns.get(self.timebase.ns(t_s))
+
+    def recovery_note(self) -> str:
+        """One line for a file that was cut short (empty for a complete one)."""
+        if self.complete:
+            return ""
+        return (
+            f"{self.path}: the recording was cut short ({self.damage}); recovered "
+            f"{self.messages} messages up to the last complete chunk, "
+            f"{self.unread_bytes} bytes after it unreadable"
+        )
+
+
+@dataclass
+class _Raw:
+    topic: str
+    schema: Schema | None
+    encoding: str
+    log_time: int
+    data: bytes
+
+
+def _records(path: Path, rec: Recording) -> Iterator[Any]:
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        reader = StreamReader(f, validate_crcs=True, record_size_limit=max(size, 1))
+        it = reader.records
+        good_end = 0
+        while True:
+            try:
+                record = next(it)
+            except StopIteration:
+                return
+            except (McapError, EOFError, ValueError, OSError, MemoryError) as exc:
+                rec.complete = False
+                rec.damage = type(exc).__name__ + (f": {exc}" if str(exc) else "")
+                rec.unread_bytes = size - good_end
+                return
+            good_end = f.tell()  # records inside a chunk come after the whole chunk was read
+            yield record
+            if isinstance(record, Footer):
+                return
+
+
+def _raw_messages(path: Path, rec: Recording) -> list[_Raw]:
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    out: list[_Raw] = []
+    saw_footer = False
+    for r in _records(path, rec):
+        if isinstance(r, Schema):
+            schemas[r.id] = r
+        elif isinstance(r, Channel):
+            channels[r.id] = r
+        elif isinstance(r, Message):
+            ch = channels.get(r.channel_id)
+            if ch is None:
+                continue
+            out.append(_Raw(ch.topic, schemas.get(ch.schema_id), ch.message_encoding, r.log_time, r.data))
+        elif isinstance(r, Attachment):
+            rec.attachments[r.name] = bytes(r.data)
+        elif isinstance(r, Metadata):
+            rec.metadata[r.name] = dict(r.metadata)
+        elif isinstance(r, Footer):
+            saw_footer = True
+    if rec.complete and not saw_footer:
+        rec.complete, rec.damage = False, "no footer"
+    out.sort(key=lambda m: m.log_time)  # stable: write order within one log time
+    return out
+
+
+def read_recording(path: Path) -> Recording:
+    """Decode a run's MCAP file, as much of it as is complete. Raises
+    :class:`RecordingError` naming the file when nothing can be read."""
+    from mcap_protobuf.decoder import DecoderFactory
+
+    if path.is_dir():
+        path = path / RECORDING_NAME
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such recording (expected the {RECORDING_NAME} of a run)")
+    rec = Recording(path=path)
+    try:
+        raw = _raw_messages(path, rec)
+    except (McapError, EOFError, ValueError, OSError) as exc:  # e.g. no MCAP magic
+        raise RecordingError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+    if not rec.complete and not rec.metadata and not raw:
+        raise RecordingError(f"{path}: not a readable MCAP file ({rec.damage})")
+    time_meta = rec.metadata.get(TIME_METADATA, {})
+    try:
+        rec.timebase = TimeBase(int(time_meta["utc_at_zero_ns"]))
+    except (KeyError, ValueError):
+        raise RecordingError(
+            f"{path}: no '{TIME_METADATA}' metadata (not a recording of rhtl run?)"
+        ) from None
+    decoders = DecoderFactory()
+    tb = rec.timebase
+    for m in raw:
+        rec.messages += 1
+        try:
+            _decode(rec, m, decoders, tb)
+        except (MessageError, KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
+            raise RecordingError(f"{path}: malformed message on {m.topic} ({exc})") from None
+    return rec
+
+
+def _decode(rec: Recording, m: _Raw, decoders: Any, tb: TimeBase) -> None:
+    rec.topics[m.topic] = rec.topics.get(m.topic, 0) + 1
+    if m.topic == TF_TOPIC:
+        decode = decoders.decoder_for(m.encoding, m.schema)
+        tf = decode(m.data)
+        if tf.child_frame_id != VEHICLE_FRAME:
+            return
+        ns = tf.timestamp.seconds * 1_000_000_000 + tf.timestamp.nanos
+        t, q = tf.translation, tf.rotation
+        pose = MocapPose(
+            t_s=tb.t_s(ns),
+            pos_enu_m=(t.x, t.y, t.z),
+            quat_enu_flu_wxyz=(q.w, q.x, q.y, q.z),
+            seq=len(rec.poses),
+        )
+        rec.poses.append(pose)
+        rec._pose_by_ns[ns] = pose
+    elif m.topic == OBSERVATION_TOPIC:
+        rec.observations.append(Observation.from_bytes(m.data))
+    elif m.topic == DECISION_TOPIC:
+        rec.decisions.append(json.loads(m.data))
+    elif m.topic == SETPOINT_TOPIC:
+        rec.setpoints.append(json.loads(m.data))
+    elif m.topic == STATUS_TOPIC:
+        rec.statuses.append(json.loads(m.data))
+    elif m.topic == FLOOR_TOPIC:
+        rec.floor.append(FloorTruth.from_bytes(m.data))
+    elif m.topic == RUN_TOPIC:
+        rec.events.append(json.loads(m.data))
+    elif m.topic == CAMERA_TOPIC:
+        rec.frame_count += 1
+
+
+def iter_raw(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, schema name, log_time ns, data) of every complete message, in log-time order."""
+    rec = Recording(path=path)
+    for m in _raw_messages(path, rec):
+        yield m.topic, m.schema.name if m.schema else "", m.log_time, m.data
