@@ -276,6 +276,13 @@ def main(argv: list[str]) -> int:
     ap.add_argument(
         "--heuristic", choices=("adaptive", "manhattan"), help="override the recorded heuristic"
     )
+    ap.add_argument(
+        "--live-speed",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="with --live: replay X times faster than recorded (default 1)",
+    )
     try:
         args = ap.parse_args(argv)
     except SystemExit as exc:
@@ -286,6 +293,7 @@ def main(argv: list[str]) -> int:
         mission_path=args.mission,
         heuristic=args.heuristic,
         live_port=args.live,
+        live_speed=args.live_speed,
     )
 
 
@@ -298,6 +306,7 @@ def run_replay(
     controller_factory: Callable[[Mission, str], Controller] = default_controller_factory,
     out: Any = None,
     live_port: int | None = None,
+    live_speed: float = 1.0,
 ) -> int:
     out = out or sys.stdout
     try:
@@ -312,7 +321,7 @@ def run_replay(
         from ground_station.replay_live import serve_recording
 
         try:
-            serve_recording(rec, mission, live_port, out=sys.stderr)
+            serve_recording(rec, mission, live_port, speed=live_speed, out=sys.stderr)
         except OSError as exc:
             print(f"rhtl replay: --live {live_port}: {exc}", file=sys.stderr)
             return 2

@@ -15,7 +15,12 @@ Design decisions:
   (a child exiting, the autopilot refusing) lands if it can and exits 1; Ctrl-C or SIGTERM
   lands, stops the children and exits 130. In every case the recording, ``summary.json``
   and the figure are written for what was flown.
-* Progress goes to stderr, one line a decision; stdout gets the summary JSON at the end.
+* Progress goes to stderr (:mod:`ground_station.run_console`: a live status block on a
+  terminal, plain lines otherwise) and ends with a short human summary; the JSON is in
+  ``summary.json``, rewritten every two seconds while flying with status ``running``
+  (:mod:`ground_station.summary_file`), and on stdout only with ``--json``.
+* ``--live [PORT]`` serves the recording's channels over Foxglove's WebSocket protocol
+  while flying (the recorder's second sink); the port is tried before anything starts.
 * Keeping time at ``--speed 5`` on a small machine: zenoh downsamples camera frames and
   clock ticks on ingress (:func:`~ground_station.run_stack.open_ground_session`), the clock extrapolates between ticks
   (:mod:`ground_station.sim_clock`), the SITL's pacer slows down instead of bursting
@@ -40,6 +45,7 @@ from ground_station.cli_replay import planner_fingerprint
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
+from ground_station.run_console import RunConsole, summary_lines
 from ground_station.run_stack import (
     Stack,
     make_flight,
@@ -53,6 +59,7 @@ from ground_station.run_summary import (
     avoid_timeline_from_mission,
     build_summary,
 )
+from ground_station.summary_file import RUNNING, SUMMARY_NAME, PeriodicSummary, write_summary
 from rhtl import keys
 from rhtl.mission import (
     Mission,
@@ -114,6 +121,14 @@ def main(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
+    if args.live_port is not None:
+        from ground_station.replay_live import check_port
+
+        try:
+            check_port(args.live_port)
+        except OSError as exc:
+            print(f"rhtl run: --live {args.live_port}: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     return fly(args, mission, controller)
 
 
@@ -128,7 +143,9 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     _raise_priority()
     run_dir = args.record
     wall0 = time.monotonic()
-    progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    console = None if args.quiet else RunConsole(sys.stderr)
+    progress = None if console is None else (lambda line: print(line, file=sys.stderr, flush=True))
+    periodic: PeriodicSummary | None = None
     result = RunResult()
     poses = PoseTracker(mission.grid)  # replaced once the clock exists
     recorder: RunRecorder | None = None
@@ -141,11 +158,23 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     try:
         with terminate_on_sigterm():
             try:
+                if console is not None:
+                    console.phase("starting", "SITL, vision" if args.sitl else "bridge, vision")
                 stack = start_stack(args, args.mission_path, sup)
+                if console is not None:
+                    console.phase("connecting", "waiting for motion capture and vision")
+                    stack.subscribers += [
+                        stack.session.declare_subscriber(key, cb)
+                        for key, cb in console.zenoh_listeners().items()
+                    ]
                 poses = PoseTracker(mission.grid, restamp_clock=None if args.sitl else stack.clock)
                 observations = ObservationBuffer(restamp_clock=None if args.sitl else stack.clock)
                 (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
-                recorder = RunRecorder(run_dir / RECORDING_NAME, stack.clock)
+                recorder = RunRecorder(
+                    run_dir / RECORDING_NAME, stack.clock, mission=mission, live_port=args.live_port
+                )
+                if progress is not None and args.live_port is not None:
+                    progress(f"rhtl run: Foxglove live on ws://127.0.0.1:{recorder.live_port}")
                 recorder.attach(MISSION_ATTACHMENT, args.mission_path.read_bytes())
                 recorder.add_metadata(
                     "run",
@@ -183,10 +212,16 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     observations,
                     stack.clock,
                     duration_s=args.duration_s,
-                    on_decision=_decision_sink(recorder, stack.session),
-                    progress=progress,
+                    on_decision=_decision_sink(recorder, stack.session, console),
+                    progress=None if console is not None else progress,
                 )
                 result = runner.result
+                periodic = PeriodicSummary(
+                    run_dir / SUMMARY_NAME,
+                    lambda: _running_summary(
+                        args, mission, result, poses, floor, flight, wall0, stack
+                    ),
+                ).start()
                 runner.run()
                 exit_code = {"ok": EXIT_OK, "aborted": EXIT_ABORTED, "stuck": EXIT_ABORTED}.get(
                     result.status, EXIT_FAILED
@@ -202,6 +237,10 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 exit_code = EXIT_FAILED
                 print(f"rhtl run: {result.reason}", file=sys.stderr)
     finally:
+        if periodic is not None:
+            periodic.stop()
+        if console is not None:
+            console.close()
         sim_s = stack.clock.now_s() if stack is not None else 0.0
         _close_quietly(flight)
         stats = sitl_stats(stack.session) if stack is not None and args.sitl else None
@@ -225,15 +264,14 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     summary = _summarise(args, mission, result, poses, floor, flight, wall0, sim_s)
     if stats is not None:
         summary["sitl"] = stats
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(run_dir / SUMMARY_NAME, summary)
     if args.plot and result.visited:
         _plot(mission, result, poses, run_dir)
-    print(json.dumps(summary))
+    if args.json:
+        print(json.dumps(summary))
     if progress is not None:
-        progress(
-            f"rhtl run: {result.status}; {len(summary['served'])} requests served, "
-            f"{len(summary['violations'])} violations; recorded to {run_dir}/"
-        )
+        for line in summary_lines(summary, str(run_dir)):
+            progress(line)
     return exit_code
 
 
@@ -248,11 +286,30 @@ def _raise_priority() -> None:
         log.info("running at normal priority (%s)", exc)
 
 
-def _decision_sink(recorder: RunRecorder, session: Any):
+def _running_summary(
+    args: RunArgs,
+    mission: Mission,
+    result: RunResult,
+    poses: PoseTracker,
+    floor: list[Any],
+    flight: Any,
+    wall0: float,
+    stack: Stack,
+) -> dict[str, Any]:
+    """The summary of the flight so far; never "ok" (the run has not ended)."""
+    doc = _summarise(args, mission, result, poses, list(floor), flight, wall0, stack.clock.now_s())
+    doc["status"] = RUNNING
+    doc["reason"] = "the run has not ended (if it is not running, it was killed here)"
+    return doc
+
+
+def _decision_sink(recorder: RunRecorder, session: Any, console: RunConsole | None = None):
     key = keys.planner_decision()
 
     def sink(doc: dict[str, Any]) -> None:
         recorder.write_decision(doc)
+        if console is not None:
+            console.decision(doc)
         with contextlib.suppress(Exception):
             session.put(key, json.dumps(doc, separators=(",", ":")).encode())
 

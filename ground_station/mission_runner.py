@@ -104,6 +104,7 @@ def decision_to_json(d: Decision) -> dict[str, Any]:
         "reason": d.reason,
         "serviced": list(d.serviced),
         "deferred": [x.to_json() for x in d.deferred],
+        "local_plan": [[int(c[0]), int(c[1])] for c in d.local_plan],
     }
 
 

@@ -260,6 +260,11 @@ class RunRecorder:
             self.counts[topic] = self.counts.get(topic, 0) + 1
             self._written.notify_all()
 
+    def wait_for_count(self, topic: str, n: int, timeout_wall_s: float) -> bool:
+        """Wait (wall time) until ``n`` messages on ``topic`` are written; True if they were."""
+        with self._written:
+            return self._written.wait_for(lambda: self.counts.get(topic, 0) >= n, timeout_wall_s)
+
     def _reject(self, topic: str, exc: Exception) -> None:
         with self._lock:
             self.rejected[topic] = self.rejected.get(topic, 0) + 1
@@ -290,7 +295,10 @@ class RunRecorder:
             if self._path_points and t - last_path_t >= PATH_EVERY_MISSION_S:
                 last_path_t = t
                 self._guard(self._write_path, t)
-            if wall - last_flush_wall >= self.flush_wall_s or t - last_flush_t >= self.flush_mission_s:
+            if (
+                wall - last_flush_wall >= self.flush_wall_s
+                or t - last_flush_t >= self.flush_mission_s
+            ):
                 last_flush_wall, last_flush_t = wall, t
                 self._guard(self._mcap.flush)
                 self.flushes += 1
@@ -339,7 +347,9 @@ class RunRecorder:
     def write_event(self, level: str, message: str, t_s: float | None = None) -> None:
         """A line for Foxglove's log panel (``/events``)."""
         t = self.clock.now_s() if t_s is None else t_s
-        self._enqueue(EVENTS_TOPIC, lambda: fx.log_message(self.timebase.stamp(t), level, message), t)
+        self._enqueue(
+            EVENTS_TOPIC, lambda: fx.log_message(self.timebase.stamp(t), level, message), t
+        )
 
     def write_pose(self, pose: MocapPose) -> None:
         def build() -> Any:
@@ -453,7 +463,12 @@ class RunRecorder:
 
         subs = [
             *(
-                [(keys.mocap_pose(vehicle), decoded(TF_TOPIC, MocapPose.from_bytes, self.write_pose))]
+                [
+                    (
+                        keys.mocap_pose(vehicle),
+                        decoded(TF_TOPIC, MocapPose.from_bytes, self.write_pose),
+                    )
+                ]
                 if mocap
                 else []
             ),

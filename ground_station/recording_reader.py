@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -97,7 +98,7 @@ class Recording:
 
 
 @dataclass
-class _Raw:
+class RawMessage:
     topic: str
     schema: Schema | None
     encoding: str
@@ -116,7 +117,7 @@ def _records(path: Path, rec: Recording) -> Iterator[Any]:
                 record = next(it)
             except StopIteration:
                 return
-            except (McapError, EOFError, ValueError, OSError, MemoryError) as exc:
+            except (McapError, EOFError, ValueError, OSError, MemoryError, struct.error) as exc:
                 rec.complete = False
                 rec.damage = type(exc).__name__ + (f": {exc}" if str(exc) else "")
                 rec.unread_bytes = size - good_end
@@ -127,10 +128,10 @@ def _records(path: Path, rec: Recording) -> Iterator[Any]:
                 return
 
 
-def _raw_messages(path: Path, rec: Recording) -> list[_Raw]:
+def _raw_messages(path: Path, rec: Recording) -> list[RawMessage]:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    out: list[_Raw] = []
+    out: list[RawMessage] = []
     saw_footer = False
     for r in _records(path, rec):
         if isinstance(r, Schema):
@@ -141,7 +142,11 @@ def _raw_messages(path: Path, rec: Recording) -> list[_Raw]:
             ch = channels.get(r.channel_id)
             if ch is None:
                 continue
-            out.append(_Raw(ch.topic, schemas.get(ch.schema_id), ch.message_encoding, r.log_time, r.data))
+            out.append(
+                RawMessage(
+                    ch.topic, schemas.get(ch.schema_id), ch.message_encoding, r.log_time, r.data
+                )
+            )
         elif isinstance(r, Attachment):
             rec.attachments[r.name] = bytes(r.data)
         elif isinstance(r, Metadata):
@@ -167,7 +172,9 @@ def read_recording(path: Path) -> Recording:
     try:
         raw = _raw_messages(path, rec)
     except (McapError, EOFError, ValueError, OSError) as exc:  # e.g. no MCAP magic
-        raise RecordingError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+        raise RecordingError(
+            f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})"
+        ) from None
     if not rec.complete and not rec.metadata and not raw:
         raise RecordingError(f"{path}: not a readable MCAP file ({rec.damage})")
     time_meta = rec.metadata.get(TIME_METADATA, {})
@@ -188,7 +195,7 @@ def read_recording(path: Path) -> Recording:
     return rec
 
 
-def _decode(rec: Recording, m: _Raw, decoders: Any, tb: TimeBase) -> None:
+def _decode(rec: Recording, m: RawMessage, decoders: Any, tb: TimeBase) -> None:
     rec.topics[m.topic] = rec.topics.get(m.topic, 0) + 1
     if m.topic == TF_TOPIC:
         decode = decoders.decoder_for(m.encoding, m.schema)
@@ -221,8 +228,7 @@ def _decode(rec: Recording, m: _Raw, decoders: Any, tb: TimeBase) -> None:
         rec.frame_count += 1
 
 
-def iter_raw(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
-    """(topic, schema name, log_time ns, data) of every complete message, in log-time order."""
-    rec = Recording(path=path)
-    for m in _raw_messages(path, rec):
-        yield m.topic, m.schema.name if m.schema else "", m.log_time, m.data
+def raw_messages(path: Path) -> list[RawMessage]:
+    """Every complete message undecoded (topic, schema, encoding, log time, bytes), in
+    log-time order."""
+    return _raw_messages(path, Recording(path=path))

@@ -53,6 +53,19 @@ def _positive(text: str) -> float:
     return v
 
 
+LIVE_PORT = 8765  # Foxglove's default WebSocket port
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 0-65535, got {text!r}") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 0-65535, got {text!r}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = OneLineParser(
         prog="rhtl run", description="Fly a whole mission end to end (SITL or real)."
@@ -148,6 +161,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="wall seconds each child may take to become ready (default 60)",
     )
     ap.add_argument("--no-plot", action="store_true", help="skip DIR/trajectory.png")
+    ap.add_argument(
+        "--live",
+        nargs="?",
+        type=_port,
+        const=LIVE_PORT,
+        metavar="PORT",
+        help=f"serve the run over Foxglove WebSocket while flying (default port {LIVE_PORT})",
+    )
+    ap.add_argument("--json", action="store_true", help="also print summary.json on stdout")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
 
@@ -174,6 +196,8 @@ class RunArgs:
     quiet: bool
     camera: tuple[str, ...] = ()  # `rhtl camera` options, real flights only
     gcs: str | None = None  # the SITL's GCS link (with --sitl)
+    live_port: int | None = None  # Foxglove WebSocket (--live)
+    json: bool = False  # print the summary on stdout (--json)
 
 
 def parse_args(argv: list[str]) -> RunArgs:
@@ -285,4 +309,6 @@ def parse_args(argv: list[str]) -> RunArgs:
         plot=not ns.no_plot,
         quiet=ns.quiet,
         gcs=ns.gcs,
+        live_port=ns.live,
+        json=ns.json,
     )

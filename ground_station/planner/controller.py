@@ -109,6 +109,7 @@ class Decision:
     serviced: tuple[str, ...]  # requests served by being at `cell` (static first)
     g_state: str  # g_cur after the step
     deferred: tuple[Deferred, ...] = ()  # service requests in sight left out of φ_l
+    local_plan: tuple[Cell, ...] = ()  # the chosen local plan, its first cell to its end cell
 
 
 Plan = tuple[float, LocalPlan, GState]  # (d_plan, local plan, g_next)
@@ -235,6 +236,7 @@ class RecedingHorizonController:
             serviced=serviced,
             g_state=format_g_state(self.g_cur),
             deferred=deferred,
+            local_plan=plan.cells(),
         )
 
     def memory(self) -> tuple:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.recording import read_recording
+from ground_station.recording_reader import read_recording
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER = REPO / "missions" / "paper.toml"

@@ -18,7 +18,8 @@ from ground_station.mission_runner import (
     sensed_window,
 )
 from ground_station.planner.controller import Decision
-from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RunRecorder, read_recording
+from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RunRecorder
+from ground_station.recording_reader import read_recording
 from rhtl.clock import ManualClock
 from rhtl.messages import CellObservation, MocapPose, Observation
 from rhtl.mission import parse_mission
@@ -143,9 +144,16 @@ def mission():
     return parse_mission(MISSION, source="corridor.toml")
 
 
-def _fly(tmp_path: Path, mission, duration_s: float = 25.0):
+def _fly(tmp_path: Path, mission, duration_s: float = 25.0, scene: bool = False, batch: int = 0):
     clock = ManualClock()
-    recorder = RunRecorder(tmp_path / RECORDING_NAME, clock)
+    recorder = RunRecorder(
+        tmp_path / RECORDING_NAME,
+        clock,
+        mission=mission if scene else None,
+        flush_wall_s=0.0 if batch else 0.25,
+    )
+    if batch:  # small batches, each flushed: many small chunks
+        recorder.batch = batch
     recorder.attach(MISSION_ATTACHMENT, MISSION.encode())
     recorder.add_metadata("run", {"heuristic": "adaptive"})
     poses, obs = PoseTracker(mission.grid), ObservationBuffer()

@@ -86,7 +86,7 @@ def _fly(tmp_path: Path, text: str, heuristic: str, duration_s: float) -> tuple[
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
-    from ground_station.recording import read_recording
+    from ground_station.recording_reader import read_recording
 
     return summary, read_recording(run_dir).decisions, run_dir
 
