@@ -354,7 +354,8 @@ def run_replay(
         png = draw_trajectory(
             mission,
             visited_cells(
-                rec.decisions, None if last is None else mission.grid.cell_at_enu_m(last[0], last[1])
+                rec.decisions,
+                None if last is None else mission.grid.cell_at_enu_m(last[0], last[1]),
             ),
             track_enu_m(rec),
             run_path / REPLAY_PLOT,

@@ -21,8 +21,12 @@ import threading
 import time
 from typing import Any, TextIO
 
+from foxglove.websocket import ServerListener
+
 from ground_station.recording_reader import Recording, raw_messages
 from rhtl.mission import Mission
+
+MAX_BACKLOG = 200_000
 
 
 def check_port(port: int, host: str = "127.0.0.1") -> None:
@@ -32,12 +36,26 @@ def check_port(port: int, host: str = "127.0.0.1") -> None:
         s.bind((host, port))
 
 
-class _Subscribed:
+class _Subscribers(ServerListener):
+    """Counts subscriptions (the SDK calls back from its own threads)."""
+
     def __init__(self) -> None:
-        self.event = threading.Event()
+        self.first = threading.Event()
+        self.none_left = threading.Event()
+        self._lock = threading.Lock()
+        self._n = 0
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
-        self.event.set()
+        with self._lock:
+            self._n += 1
+            self.none_left.clear()
+        self.first.set()
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        with self._lock:
+            self._n = max(0, self._n - 1)
+            if self._n == 0:
+                self.none_left.set()
 
 
 def serve_recording(
@@ -48,17 +66,25 @@ def serve_recording(
     host: str = "127.0.0.1",
     speed: float = 1.0,
     wait_client_s: float = 60.0,
+    linger_s: float = 10.0,
     out: TextIO | None = None,
 ) -> int:
-    """Stream ``rec`` to WebSocket clients; returns the number of messages sent."""
+    """Stream ``rec`` to WebSocket clients; returns the number of messages sent. After the
+    last message the server stays up until every client has unsubscribed (or
+    ``linger_s``), so a viewer gets everything before the connection closes."""
     import foxglove
     from foxglove import Channel, Context, Schema
 
     msgs = raw_messages(rec.path)
     ctx = Context()
-    listener = _Subscribed()
+    listener = _Subscribers()
     server = foxglove.start_server(
-        name="rhtl replay", host=host, port=port, context=ctx, server_listener=listener
+        name="rhtl replay",
+        host=host,
+        port=port,
+        context=ctx,
+        server_listener=listener,
+        message_backlog_size=min(MAX_BACKLOG, len(msgs) + 1024),  # a replay is not live
     )
     try:
         channels: dict[str, Any] = {}
@@ -79,7 +105,7 @@ def serve_recording(
                 file=out,
                 flush=True,
             )
-        listener.event.wait(wait_client_s)
+        listener.first.wait(wait_client_s)
         if not msgs:
             return 0
         t0_log, t0_wall = msgs[0].log_time, time.monotonic()
@@ -89,6 +115,7 @@ def serve_recording(
             if delay > 0:
                 time.sleep(delay)  # pacing to the recording's own clock, not a readiness wait
             channels[m.topic].log(m.data, log_time=m.log_time)
+        listener.none_left.wait(linger_s)
         return len(msgs)
     finally:
         server.stop()

@@ -26,7 +26,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, TextIO
 
 PHASES = {
-    "disarmed": "connecting",
+    "disarmed": "disarmed",
     "arming": "arming",
     "taking_off": "take-off",
     "flying": "flying",

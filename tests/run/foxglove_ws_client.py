@@ -154,7 +154,9 @@ class FoxgloveWsClient:
             for ch in doc["channels"]:
                 enc = ch.get("schemaEncoding", "")
                 raw = ch.get("schema", "")
-                schema = base64.b64decode(raw) if enc in ("protobuf", "flatbuffer") else raw.encode()
+                schema = (
+                    base64.b64decode(raw) if enc in ("protobuf", "flatbuffer") else raw.encode()
+                )
                 self.channels[ch["id"]] = Advertised(
                     ch["id"], ch["topic"], ch["encoding"], ch.get("schemaName", ""), enc, schema
                 )
