@@ -235,9 +235,7 @@ def load_calibration(text: str) -> CameraModel:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = OneLineParser(
-        prog="rhtl camera", description="Publish a real downward camera on zenoh."
-    )
+    p = OneLineParser(prog="rhtl camera", description="Publish a real downward camera on zenoh.")
     p.add_argument(
         "--source",
         default="0",

@@ -13,6 +13,7 @@ time ns, little endian, then the payload).
 from __future__ import annotations
 
 import base64
+import contextlib
 import hashlib
 import json
 import os
@@ -184,10 +185,8 @@ class FoxgloveWsClient:
 
     def close(self) -> None:
         if self.sock is not None:
-            try:
+            with contextlib.suppress(OSError):
                 self._send_frame(0x8, struct.pack("!H", 1000))
-            except OSError:
-                pass
             self.sock.close()
             self.sock = None
 
