@@ -76,6 +76,7 @@ def paper_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subproces
             str(run_dir),
             "--seed",
             "1",
+            "--json",
         ),
         capture_output=True,
         text=True,
@@ -152,7 +153,8 @@ def test_replay_reproduces_the_flight(paper_run) -> None:
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert report["ok"] and report["reproduced"] == report["decisions"] > 50
-    assert Path(report["plot"]).is_file()
+    assert Path(report["plot"]).is_file() and Path(report["plot"]).name == "replay.png"
+    assert (run_dir / "trajectory.png").is_file()  # the flight's own figure is kept
 
 
 def test_ctrl_c_lands_and_leaves_no_orphans(tmp_path: Path) -> None:
@@ -166,7 +168,7 @@ def test_ctrl_c_lands_and_leaves_no_orphans(tmp_path: Path) -> None:
     try:
         assert proc.stderr is not None
         for line in proc.stderr:  # wait for the first decision in flight
-            if " step    2 " in line:
+            if " step 2 " in line:
                 break
         else:
             pytest.fail(f"rhtl run ended before flying: {proc.wait()}")
