@@ -4,6 +4,7 @@ recovered), and a Foxglove WebSocket client receives the live scene while it fli
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -36,10 +37,8 @@ def _kill_children(run_dir: Path) -> None:
     if not manifest.is_file():
         return
     for c in json.loads(manifest.read_text()):
-        try:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
             os.kill(c["pid"], signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
 
 
 def _wait_line(proc: subprocess.Popen, needle: str, timeout_s: float) -> list[str]:
@@ -111,7 +110,9 @@ def test_a_foxglove_client_receives_the_live_scene_while_flying(tmp_path: Path) 
         text=True,
     )  # fmt: skip
     topics = {rec.TF_TOPIC, rec.PLAN_TOPIC, rec.PATH_TOPIC, rec.CAMERA_TOPIC, rec.DECISION_TOPIC}
-    client = FoxgloveWsClient("127.0.0.1", port, subprotocol="foxglove.sdk.v1, foxglove.websocket.v1")
+    client = FoxgloveWsClient(
+        "127.0.0.1", port, subprotocol="foxglove.sdk.v1, foxglove.websocket.v1"
+    )
     try:
         _wait_line(proc, "flying", 240)
         client.connect()
