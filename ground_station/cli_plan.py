@@ -76,6 +76,13 @@ def main(argv: list[str]) -> int:
     if args.steps < 1:
         _err(f"--steps: expected a positive integer, got {args.steps}")
         return EXIT_BAD_INPUT
+    if args.plot:
+        from rhtl.cli_usage import unwritable
+
+        why = unwritable(args.plot)
+        if why:
+            _err(f"--plot {args.plot}: {why}")
+            return EXIT_BAD_INPUT
     if args.step_s is not None and not args.step_s > 0:
         _err(f"--step-s: expected a positive number of seconds, got {args.step_s}")
         return EXIT_BAD_INPUT
@@ -91,6 +98,9 @@ def main(argv: list[str]) -> int:
         ctl = RecedingHorizonController(mission, heuristic=args.heuristic)
     except (LtlSyntaxError, NotCoSafeError) as exc:
         _err(f"{mission.source}: [spec].global: {exc}".replace("\n", " "))
+        return EXIT_BAD_INPUT
+    except MissionError as exc:  # e.g. a misspelt proposition
+        _err(str(exc))
         return EXIT_BAD_INPUT
     except Unsatisfiable as exc:
         _err(str(exc))

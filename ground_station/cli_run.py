@@ -110,7 +110,10 @@ def main(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return EXIT_UNSAT
-    except (MissionError, ValueError) as exc:
+    except MissionError as exc:  # e.g. a misspelt proposition: names the file itself
+        print(f"rhtl run: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ValueError as exc:
         print(f"rhtl run: {mission.source}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:

@@ -148,6 +148,12 @@ def main(argv: Sequence[str]) -> int:
             from rhtl.links import parse_link_url
 
             parse_link_url(args.autopilot)
+            if not (args.zenoh_connect or args.zenoh_listen):
+                raise BadInput(
+                    "--autopilot needs --zenoh-connect LOCATOR (the mocap bridge or a zenoh "
+                    "router, e.g. tcp/127.0.0.1:7447) or --zenoh-listen LOCATOR: the poses "
+                    "come over zenoh"
+                )
         if path[0] != mission.vehicle.start and args.sitl:
             sc = mission.vehicle.start
             if abs(path[0][0] - sc[0]) + abs(path[0][1] - sc[1]) > 1:

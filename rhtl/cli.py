@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     name, rest = args[0], args[1:]
     if name not in SUBCOMMANDS:
-        from rhtl.cli_usage import did_you_mean
+        from rhtl.spelling import did_you_mean
 
         hint = did_you_mean(name, SUBCOMMANDS) or " (rhtl --help lists the commands)"
         print(f"rhtl: unknown command {name!r}{hint}", file=sys.stderr)

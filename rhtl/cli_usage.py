@@ -4,14 +4,13 @@ argparse prints the whole usage block before its error (4 to 11 lines here); the
 promises one line. :class:`OneLineParser` prints ``PROG: message (PROG --help for usage)``
 and exits 2 as argparse does, so a command's handling of ``SystemExit`` is unchanged.
 Sub-parsers inherit the class (argparse makes them with ``type(parent)``).
-:func:`did_you_mean` is the one spelling suggestion (commands, propositions).
 """
 
 from __future__ import annotations
 
 import argparse
-import difflib
-from collections.abc import Iterable
+import os
+from pathlib import Path
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -19,7 +18,18 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} ({self.prog} --help for usage)\n")
 
 
-def did_you_mean(word: str, choices: Iterable[str]) -> str:
-    """`` (did you mean 'x'?)`` for the closest of ``choices``, or an empty string."""
-    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+
+def unwritable(path: str | os.PathLike[str]) -> str:
+    """Why a file cannot be written at ``path`` (checked before any work starts), or an
+    empty string: the directory must exist and be writable, the path not be a directory."""
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        return "is a directory (expected a file name)"
+    if not parent.is_dir():
+        return f"no such directory {parent}"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"directory {parent} is not writable"
+    if p.exists() and not os.access(p, os.W_OK):
+        return "the file exists and is not writable"
+    return ""

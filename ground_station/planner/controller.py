@@ -80,7 +80,8 @@ from ground_station.planner.transition_system import (
     transition_system_states,
 )
 from rhtl.grid import Cell
-from rhtl.mission import Mission
+from rhtl.mission import Mission, MissionError
+from rhtl.spelling import did_you_mean
 
 Heuristic = Literal["adaptive", "manhattan"]
 DecisionStatus = Literal["ok", "aborted", "stuck"]
@@ -113,6 +114,25 @@ class Decision:
 
 
 Plan = tuple[float, LocalPlan, GState]  # (d_plan, local plan, g_next)
+
+
+def check_propositions(mission: Mission) -> None:
+    """A proposition of ``[spec].global`` that names no static request but is spelt like one
+    (``phot`` for ``photo``) is a typo: refused as bad input (:class:`MissionError`, exit 2,
+    with the suggestion) instead of planned into an unsatisfiable mission (exit 3). A name
+    like no request (``survey``) is left to the planner, which reports the mission
+    unsatisfiable because that proposition labels no cell."""
+    from ground_station.planner.ltl import parse
+
+    known = set(mission.static_requests)
+    for p in sorted(parse(mission.spec.global_formula).props() - known):
+        hint = did_you_mean(p, known)
+        if hint:
+            raise MissionError(
+                mission.source,
+                "[spec].global",
+                f"unknown proposition '{p}' (no static request of that name){hint}",
+            )
 
 
 def format_g_state(g: GState) -> str:
@@ -165,6 +185,7 @@ class RecedingHorizonController:
             else ManhattanDistance()
         )
         # Alg. 3 lines 1-6
+        check_propositions(mission)
         self.buchi = to_buchi(mission.spec.global_formula)
         self.ts = build_transition_system(mission, self.metric)
         self.g = build_global_product(self.ts, self.buchi)
