@@ -18,7 +18,6 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} ({self.prog} --help for usage)\n")
 
 
-
 def unwritable(path: str | os.PathLike[str]) -> str:
     """Why a file cannot be written at ``path`` (checked before any work starts), or an
     empty string: the directory must exist and be writable, the path not be a directory."""
