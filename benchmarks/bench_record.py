@@ -28,7 +28,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from ground_station.recording import RECORDING_NAME, RunRecorder  # noqa: E402
+from ground_station.recording import RECORDING_NAME, SETPOINT_TOPIC, RunRecorder  # noqa: E402
 from rhtl.clock import ManualClock, WallClock  # noqa: E402
 from rhtl.messages import (  # noqa: E402
     CameraFrame,
@@ -48,7 +48,7 @@ def _traffic(recorder: RunRecorder, clock, i: int, frame: CameraFrame) -> None:
     recorder.write_pose(MocapPose(t, (2.1 + 1e-4 * i, 0.9, 1.2), (1.0, 0.0, 0.0, 0.0), i))
     if i % 12 < 5:  # 50 Hz
         recorder.write_json(
-            "rhtl/quad/flight/setpoint",
+            SETPOINT_TOPIC,
             {"t_s": t, "vel_ned_mps": [0.1, 0.0, 0.0], "cell": [3, 1], "mode": "move"},
         )
     if i % 4 == 0:  # 30 Hz

@@ -9,8 +9,8 @@ Design decisions:
   draws: ``/tf`` the vehicle (``FrameTransform`` enu → base_link, one a pose),
   ``/tf_static`` the camera mount, ``/scene/*`` the grid, requests, sensing window, local
   plan and flown path (``SceneUpdate``), ``/camera/image`` (``CompressedImage``, JPEG) and
-  ``/camera/calibration``, ``/events`` (``Log``). rhtl's own channels (JSON, topics are the
-  zenoh keys of :mod:`rhtl.keys`) keep what only rhtl reads: decisions, observations,
+  ``/camera/calibration``, ``/events`` (``Log``). rhtl's own channels (JSON, topics are
+  ``/`` + the zenoh keys of :mod:`rhtl.keys`) keep what only rhtl reads: decisions, observations,
   setpoints, flight status, the SITL's floor truth, run events.
 * ``log_time`` is UTC: the wall clock when the recorder started, minus the mission clock
   then, plus the mission clock (:class:`~ground_station.foxglove_scene.TimeBase`; the
@@ -89,14 +89,14 @@ PATH_TOPIC = "/scene/flown_path"
 CAMERA_TOPIC = "/camera/image"
 CALIBRATION_TOPIC = "/camera/calibration"
 EVENTS_TOPIC = "/events"
-# rhtl's channels (JSON): the zenoh keys
+# rhtl's channels (JSON): "/" + the zenoh key (Foxglove's message paths start with "/")
 MOCAP_TOPIC = TF_TOPIC  # the vehicle's poses
-OBSERVATION_TOPIC = keys.vision_observation()
-DECISION_TOPIC = keys.planner_decision()
-SETPOINT_TOPIC = keys.flight_setpoint()
-STATUS_TOPIC = keys.flight_status()
-FLOOR_TOPIC = keys.sim_floor()
-RUN_TOPIC = "rhtl/run/event"
+OBSERVATION_TOPIC = "/" + keys.vision_observation()
+DECISION_TOPIC = "/" + keys.planner_decision()
+SETPOINT_TOPIC = "/" + keys.flight_setpoint()
+STATUS_TOPIC = "/" + keys.flight_status()
+FLOOR_TOPIC = "/" + keys.sim_floor()
+RUN_TOPIC = "/rhtl/run/event"
 
 _JSON_CHANNELS = {
     OBSERVATION_TOPIC: "rhtl.Observation",
@@ -205,12 +205,12 @@ class RunRecorder:
                 chunk_size=CHUNK_BYTES, compression=MCAPCompression.Zstd, profile=""
             ),
         )
-        self._server = (
-            foxglove.start_server(
-                name="rhtl", host=live_host, port=live_port, context=self._context
-            )
-            if live_port is not None
-            else None
+        self._mcap.write_metadata(
+            TIME_METADATA,
+            {
+                "utc_at_zero_ns": str(self.timebase.utc_at_zero_ns),
+                "rule": "log_time_ns = utc_at_zero_ns + round(mission_t_s * 1e9)",
+            },
         )
         self._channels: dict[str, Any] = {}
         self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
@@ -223,12 +223,19 @@ class RunRecorder:
         self._path_points: list[tuple[float, float, float]] = []
         self._last_pose: MocapPose | None = None
         self._calibrated: Any = None
-        self._mcap.write_metadata(
-            TIME_METADATA,
-            {
-                "utc_at_zero_ns": str(self.timebase.utc_at_zero_ns),
-                "rule": "log_time_ns = utc_at_zero_ns + round(mission_t_s * 1e9)",
-            },
+        # every channel now, before a live client can connect: a channel created while a
+        # client subscribes to the ones advertised just before can be refused by the server
+        # ("subscribe to unknown channel"), so none is created lazily
+        scene = {GRID_TOPIC, REQUESTS_TOPIC, WINDOW_TOPIC, PLAN_TOPIC, PATH_TOPIC, TF_STATIC_TOPIC}
+        for topic in (*_TYPED_CHANNELS, *_JSON_CHANNELS):
+            if mission is not None or topic not in scene:
+                self._channel(topic)
+        self._server = (
+            foxglove.start_server(
+                name="rhtl", host=live_host, port=live_port, context=self._context
+            )
+            if live_port is not None
+            else None
         )
         self._thread = threading.Thread(target=self._write_loop, name="mcap-writer", daemon=True)
         self._thread.start()

@@ -4,9 +4,11 @@ Design decisions:
 
 * The recording's channels are served as recorded (same topics, schemas and encodings,
   message bytes untouched) through the SDK's WebSocket server, so a viewer sees a replay
-  exactly as it saw the live run. Every channel is advertised first; streaming starts when
-  a client subscribes (or after ``wait_client_s`` without one) and is paced by log time
-  divided by ``speed``.
+  exactly as it saw the live run. Every channel is created before the server starts (the SDK
+  can refuse a subscription to a channel created while a client subscribes: "unknown
+  channel"); streaming starts once a client has subscribed to every channel or to some and
+  then no more for ``SUBSCRIBE_QUIET_S`` (or after ``wait_client_s`` without one), and is
+  paced by log time divided by ``speed``.
 * The server accepts the subprotocol the SDK speaks: foxglove-sdk 0.30 selects
   ``foxglove.sdk.v1`` and refuses a client offering only the older
   ``foxglove.websocket.v1`` (HTTP 400); current Foxglove apps offer both.
@@ -27,6 +29,7 @@ from ground_station.recording_reader import Recording, raw_messages
 from rhtl.mission import Mission
 
 MAX_BACKLOG = 200_000
+SUBSCRIBE_QUIET_S = 0.5
 
 
 def check_port(port: int, host: str = "127.0.0.1") -> None:
@@ -40,22 +43,37 @@ class _Subscribers(ServerListener):
     """Counts subscriptions (the SDK calls back from its own threads)."""
 
     def __init__(self) -> None:
-        self.first = threading.Event()
+        self.changed = threading.Condition()
         self.none_left = threading.Event()
-        self._lock = threading.Lock()
-        self._n = 0
+        self.count = 0
+        self.total = 0
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
-        with self._lock:
-            self._n += 1
+        with self.changed:
+            self.count += 1
+            self.total += 1
             self.none_left.clear()
-        self.first.set()
+            self.changed.notify_all()
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        with self._lock:
-            self._n = max(0, self._n - 1)
-            if self._n == 0:
+        with self.changed:
+            self.count = max(0, self.count - 1)
+            if self.count == 0:
                 self.none_left.set()
+            self.changed.notify_all()
+
+    def wait_settled(self, channels: int, timeout_s: float, quiet_s: float) -> None:
+        """Until a client has subscribed to every channel, or to some and then no more for
+        ``quiet_s`` (a viewer subscribes to what its panels show, one request per panel),
+        or ``timeout_s`` without any subscription."""
+        with self.changed:
+            if not self.changed.wait_for(lambda: self.total > 0, timeout_s):
+                return
+            while self.count < channels:
+                seen = self.total
+                self.changed.wait_for(lambda seen=seen: self.total > seen, quiet_s)
+                if self.total == seen:
+                    return
 
 
 def serve_recording(
@@ -77,6 +95,17 @@ def serve_recording(
 
     msgs = raw_messages(rec.path)
     ctx = Context()
+    channels: dict[str, Any] = {}
+    for m in msgs:  # every channel before the server: none appears while a client subscribes
+        if m.topic not in channels:
+            schema = (
+                Schema(name=m.schema.name, encoding=m.schema.encoding, data=m.schema.data)
+                if m.schema is not None
+                else None
+            )
+            channels[m.topic] = Channel(
+                m.topic, schema=schema, message_encoding=m.encoding, context=ctx
+            )
     listener = _Subscribers()
     server = foxglove.start_server(
         name="rhtl replay",
@@ -87,17 +116,6 @@ def serve_recording(
         message_backlog_size=min(MAX_BACKLOG, len(msgs) + 1024),  # a replay is not live
     )
     try:
-        channels: dict[str, Any] = {}
-        for m in msgs:
-            if m.topic not in channels:
-                schema = (
-                    Schema(name=m.schema.name, encoding=m.schema.encoding, data=m.schema.data)
-                    if m.schema is not None
-                    else None
-                )
-                channels[m.topic] = Channel(
-                    m.topic, schema=schema, message_encoding=m.encoding, context=ctx
-                )
         if out is not None:
             print(
                 f"rhtl replay: Foxglove live on ws://{host}:{server.port} "
@@ -105,7 +123,7 @@ def serve_recording(
                 file=out,
                 flush=True,
             )
-        listener.first.wait(wait_client_s)
+        listener.wait_settled(len(channels), wait_client_s, SUBSCRIBE_QUIET_S)
         if not msgs:
             return 0
         t0_log, t0_wall = msgs[0].log_time, time.monotonic()

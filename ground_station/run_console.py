@@ -25,6 +25,8 @@ from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from typing import Any, TextIO
 
+from rhtl import keys
+
 PHASES = {
     "disarmed": "disarmed",
     "arming": "arming",
@@ -135,7 +137,9 @@ class RunConsole:
             self._setpoint = dict(doc)
         self._draw()
 
-    def zenoh_listeners(self) -> dict[str, Callable[[Any], None]]:
+    def zenoh_listeners(
+        self, vehicle: str = keys.DEFAULT_VEHICLE
+    ) -> dict[str, Callable[[Any], None]]:
         """Subscribers' callbacks for ``flight/status`` and ``flight/setpoint`` (key → cb)."""
         from ground_station.recording import SETPOINT_TOPIC, STATUS_TOPIC, decode_flight_doc
         from rhtl.messages import MessageError
@@ -150,8 +154,8 @@ class RunConsole:
             return on
 
         return {
-            STATUS_TOPIC: cb(STATUS_TOPIC, self.on_status),
-            SETPOINT_TOPIC: cb(SETPOINT_TOPIC, self.on_setpoint),
+            keys.flight_status(vehicle): cb(STATUS_TOPIC, self.on_status),
+            keys.flight_setpoint(vehicle): cb(SETPOINT_TOPIC, self.on_setpoint),
         }
 
     # -- output

@@ -50,7 +50,8 @@ class FoxgloveWsClient:
     selected_subprotocol: str | None = None
     server_info: dict[str, Any] | None = None
     channels: dict[int, Advertised] = field(default_factory=dict)
-    _buf: bytes = b""
+    _buf: bytearray = field(default_factory=bytearray)
+    _pos: int = 0
     _subs: dict[int, int] = field(default_factory=dict)  # subscription id -> channel id
 
     # -- RFC 6455
@@ -71,7 +72,8 @@ class FoxgloveWsClient:
             if not chunk:
                 raise HandshakeRefused(f"connection closed during the handshake: {head!r}")
             head += chunk
-        head, self._buf = head.split(b"\r\n\r\n", 1)
+        head, rest = head.split(b"\r\n\r\n", 1)
+        self._buf, self._pos = bytearray(rest), 0
         lines = head.decode("latin-1").split("\r\n")
         if " 101 " not in lines[0] + " ":
             s.close()
@@ -85,12 +87,16 @@ class FoxgloveWsClient:
 
     def _recv_exact(self, n: int) -> bytes:
         assert self.sock is not None
-        while len(self._buf) < n:
-            chunk = self.sock.recv(65536)
+        while len(self._buf) - self._pos < n:
+            chunk = self.sock.recv(1 << 20)
             if not chunk:
                 raise ConnectionError("server closed the connection")
+            if self._pos > 1 << 20:  # compact now and then, never per frame
+                del self._buf[: self._pos]
+                self._pos = 0
             self._buf += chunk
-        out, self._buf = self._buf[:n], self._buf[n:]
+        out = bytes(self._buf[self._pos : self._pos + n])
+        self._pos += n
         return out
 
     def _send_frame(self, opcode: int, payload: bytes) -> None:

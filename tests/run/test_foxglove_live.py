@@ -55,7 +55,7 @@ def test_a_client_receives_and_decodes_the_live_scene(tmp_path: Path) -> None:
                          "plan_ms": 1.5}
                     )  # fmt: skip
                 i += 1
-                time.sleep(0.002)
+                time.sleep(0.01)  # 100 poses a second, as a motion-capture system
 
         t = threading.Thread(target=fly, daemon=True)
         t.start()
@@ -68,7 +68,19 @@ def test_a_client_receives_and_decodes_the_live_scene(tmp_path: Path) -> None:
         assert by_topic[rec.DECISION_TOPIC].encoding == "json"
         ids = [by_topic[t].id for t in wanted]
         client.subscribe(ids)
-        got = client.pump(lambda g: {cid for cid, _, _ in g} >= set(ids), 20)
+        seen: list = []
+
+        def all_seen(g: list) -> bool:
+            seen[:] = sorted({client.channels[c].topic for c, _, _ in g})
+            return {cid for cid, _, _ in g} >= set(ids)
+
+        try:
+            got = client.pump(all_seen, 20)
+        except TimeoutError as exc:
+            raise AssertionError(
+                f"saw only {seen} of {sorted(wanted)}; written {recorder.counts}, "
+                f"errors {recorder.errors}"
+            ) from exc
         stop.set()
         t.join()
     finally:

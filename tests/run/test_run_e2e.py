@@ -107,12 +107,15 @@ def test_paper_mission_end_to_end(paper_run) -> None:
     # the record: MCAP with every channel, a tlog, the figure
     rec = read_recording(run_dir)
     for channel in (
-        "rhtl/quad/mocap/pose",
-        "rhtl/quad/vision/observation",
-        "rhtl/quad/planner/decision",
-        "rhtl/quad/camera/frame",
-        "rhtl/quad/flight/setpoint",
-        "rhtl/sim/floor",
+        "/tf",
+        "/rhtl/quad/vision/observation",
+        "/rhtl/quad/planner/decision",
+        "/camera/image",
+        "/rhtl/quad/flight/setpoint",
+        "/rhtl/sim/floor",
+        "/scene/grid",
+        "/scene/local_plan",
+        "/scene/flown_path",
     ):
         assert rec.topics.get(channel, 0) > 0, (channel, rec.topics)
     assert len(rec.decisions) == summary["decisions"]
