@@ -285,6 +285,12 @@ class RunRecorder:
         last_flush_wall = last_static_wall = -math.inf
         last_flush_t = last_path_t = -math.inf
         while True:
+            if (
+                self.mission is not None
+                and time.monotonic() - last_static_wall >= STATIC_EVERY_WALL_S
+            ):
+                last_static_wall = time.monotonic()  # first thing: even a short file has its scene
+                self._guard(self._write_static, self.clock.now_s())
             n = 0
             while n < self.batch:
                 try:
@@ -296,9 +302,6 @@ class RunRecorder:
                 self._write_item(item)
                 n += 1
             wall, t = time.monotonic(), self.clock.now_s()
-            if self.mission is not None and wall - last_static_wall >= STATIC_EVERY_WALL_S:
-                last_static_wall = wall
-                self._guard(self._write_static, t)
             if self._path_points and t - last_path_t >= PATH_EVERY_MISSION_S:
                 last_path_t = t
                 self._guard(self._write_path, t)

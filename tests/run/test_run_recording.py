@@ -54,6 +54,22 @@ def _pose(i: int, t0: float = 0.0) -> MocapPose:
     )
 
 
+def record_a_little(recorder: rec.RunRecorder, clock: ManualClock) -> None:
+    """A pose, a decision with a plan, a camera frame, an event: every channel gets one."""
+    k = CameraIntrinsics(32, 24, 30.0, 30.0, 16.0, 12.0)
+    frame = CameraFrame(clock.now_s(), 0, k, np.zeros((24, 32, 3), np.uint8))
+    recorder.write_pose(MocapPose(clock.now_s(), (2.1, 0.9, 1.2), (1.0, 0.0, 0.0, 0.0), 0))
+    recorder._enqueue(rec.CAMERA_TOPIC, lambda: recorder._frame_messages(frame))
+    recorder.write_decision(
+        {"step": 0, "t_s": clock.now_s(), "input_cell": [3, 1], "next_cell": [3, 2],
+         "status": "ok", "serviced": ["photo"], "sensed": [], "local_plan": [[3, 1], [3, 2]],
+         "plan_ms": 1.0}
+    )  # fmt: skip
+    clock.advance(1.0)
+    recorder.write_pose(MocapPose(clock.now_s(), (2.1, 1.5, 1.2), (1.0, 0.0, 0.0, 0.0), 1))
+    assert recorder.wait_for_count(rec.PATH_TOPIC, 1, 10)
+
+
 def _wait_subscribed(recorder: rec.RunRecorder, pub) -> int:
     deadline = time.monotonic() + 10
     while not recorder.wait_for_count(rec.TF_TOPIC, 1, timeout_wall_s=0.05):
