@@ -33,7 +33,8 @@ SCENE_TOPICS = (
 PLANNER_LATENCY = f"{rec.DECISION_TOPIC}.plan_ms"
 
 
-def build_layout() -> fl.Layout:
+def build_panels() -> dict[str, fl.BasePanel]:
+    """The four panels, keyed by Foxglove's panel type name."""
     scene = fl.ThreeDeePanel(
         title="rhtl: grid, requests, window, plan, flown path",
         config=fl.ThreeDeeConfig(
@@ -71,19 +72,25 @@ def build_layout() -> fl.Layout:
         ),
     )
     events = fl.LogPanel(title="events", config=fl.LogConfig(topic_to_render=rec.EVENTS_TOPIC))
+    return {"3D": scene, "Image": camera, "Plot": latency, "RosOut": events}
+
+
+def build_layout() -> fl.Layout:
+    """The same panels in the SDK's programmatic form (its notebook widget takes it)."""
+    p = build_panels()
     right = fl.SplitContainer(
         direction="column",
         items=[
-            fl.SplitItem(proportion=2, content=camera),
-            fl.SplitItem(proportion=1, content=latency),
-            fl.SplitItem(proportion=1, content=events),
+            fl.SplitItem(proportion=2, content=p["Image"]),
+            fl.SplitItem(proportion=1, content=p["Plot"]),
+            fl.SplitItem(proportion=1, content=p["RosOut"]),
         ],
     )
     return fl.Layout(
         content=fl.SplitContainer(
             direction="row",
             items=[
-                fl.SplitItem(proportion=3, content=scene),
+                fl.SplitItem(proportion=3, content=p["3D"]),
                 fl.SplitItem(proportion=2, content=right),
             ],
         )
@@ -97,15 +104,7 @@ def _config(panel: fl.BasePanel) -> dict:
 
 def importable_layout() -> dict:
     """The layout in the form Foxglove imports from a file."""
-    panels = {}
-    for item in build_layout().content.items:  # type: ignore[attr-defined]
-        content = item.content
-        for p in content.items if isinstance(content, fl.SplitContainer) else [None]:
-            panel = content if p is None else p.content
-            kind = {"ThreeDee": "3D", "Image": "Image", "Plot": "Plot", "Log": "RosOut"}[
-                json.loads(panel.to_json())["panelType"]
-            ]
-            panels[f"{kind}!rhtl"] = _config(panel)
+    panels = {f"{kind}!rhtl": _config(panel) for kind, panel in build_panels().items()}
     return {
         "configById": panels,
         "globalVariables": {},

@@ -71,8 +71,7 @@ class _Subscribers(ServerListener):
                 return
             while self.count < channels:
                 seen = self.total
-                self.changed.wait_for(lambda seen=seen: self.total > seen, quiet_s)
-                if self.total == seen:
+                if not self.changed.wait(quiet_s) or self.total == seen:
                     return
 
 
