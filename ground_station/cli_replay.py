@@ -315,6 +315,13 @@ def run_replay(
     except (RecordingError, MissionError) as exc:
         print(f"rhtl replay: {exc}", file=sys.stderr)
         return 2
+    if plot:
+        from rhtl.cli_usage import unwritable
+
+        why = unwritable(rec.path.parent / REPLAY_PLOT)
+        if why:
+            print(f"rhtl replay: --plot {rec.path.parent / REPLAY_PLOT}: {why}", file=sys.stderr)
+            return 2
     if not rec.complete:
         print(f"rhtl replay: {rec.recovery_note()}", file=sys.stderr)
     if live_port is not None:

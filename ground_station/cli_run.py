@@ -267,6 +267,12 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     summary = _summarise(args, mission, result, poses, floor, flight, wall0, sim_s)
     if stats is not None:
         summary["sitl"] = stats
+    if recorder is not None:  # what the recorder refused (did not decode) or failed to write
+        summary["recorder"] = {
+            "rejected": dict(recorder.rejected),
+            "errors": recorder.errors,
+            "flushes": recorder.flushes,
+        }
     write_summary(run_dir / SUMMARY_NAME, summary)
     if args.plot and result.visited:
         _plot(mission, result, poses, run_dir)

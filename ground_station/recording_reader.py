@@ -11,6 +11,9 @@ Design decisions:
 * Foxglove's well-known messages are decoded with the schema the file carries
   (``mcap_protobuf``'s decoder: protobuf's dynamic messages built from the recorded
   FileDescriptorSet), rhtl's own channels as JSON through :mod:`rhtl.messages`.
+* Recordings made before (the ``mcap`` JSON writer: no ``time`` metadata, JSON poses on
+  ``rhtl/quad/mocap/pose``, topics without the leading ``/``) are still read, so no
+  earlier flight is lost to the format change.
 * Poses come back from ``/tf`` (``enu`` → ``base_link``); their mission time is recovered
   from the UTC stamp with the recording's ``time`` metadata. A decision names the pose it
   used by mission time; :meth:`Recording.pose_at` looks it up through the same integer
@@ -177,13 +180,18 @@ def read_recording(path: Path) -> Recording:
         ) from None
     if not rec.complete and not rec.metadata and not raw:
         raise RecordingError(f"{path}: not a readable MCAP file ({rec.damage})")
-    time_meta = rec.metadata.get(TIME_METADATA, {})
-    try:
-        rec.timebase = TimeBase(int(time_meta["utc_at_zero_ns"]))
-    except (KeyError, ValueError):
-        raise RecordingError(
-            f"{path}: no '{TIME_METADATA}' metadata (not a recording of rhtl run?)"
-        ) from None
+    time_meta = rec.metadata.get(TIME_METADATA)
+    if time_meta is None and any(m.topic in _LEGACY_TOPICS for m in raw):
+        # a recording from before foxglove-sdk: mission seconds as log time, JSON poses
+        rec.timebase = TimeBase(0)
+        raw = [_from_legacy(m) for m in raw]
+    else:
+        try:
+            rec.timebase = TimeBase(int((time_meta or {})["utc_at_zero_ns"]))
+        except (KeyError, ValueError):
+            raise RecordingError(
+                f"{path}: no '{TIME_METADATA}' metadata (not a recording of rhtl run?)"
+            ) from None
     decoders = DecoderFactory()
     tb = rec.timebase
     for m in raw:
@@ -195,9 +203,45 @@ def read_recording(path: Path) -> Recording:
     return rec
 
 
+# the topics of recordings made with the mcap JSON writer (before foxglove-sdk)
+_LEGACY_POSE_TOPIC = "rhtl/quad/mocap/pose"
+_LEGACY_TOPICS = {
+    _LEGACY_POSE_TOPIC: _LEGACY_POSE_TOPIC,
+    "rhtl/quad/vision/observation": OBSERVATION_TOPIC,
+    "rhtl/quad/planner/decision": DECISION_TOPIC,
+    "rhtl/quad/flight/setpoint": SETPOINT_TOPIC,
+    "rhtl/quad/flight/status": STATUS_TOPIC,
+    "rhtl/sim/floor": FLOOR_TOPIC,
+    "rhtl/run/event": RUN_TOPIC,
+    "rhtl/quad/camera/frame": CAMERA_TOPIC,
+}
+
+
+def _from_legacy(m: RawMessage) -> RawMessage:
+    return RawMessage(
+        _LEGACY_TOPICS.get(m.topic, m.topic), m.schema, m.encoding, m.log_time, m.data
+    )
+
+
+def _legacy_pose(rec: Recording, data: bytes, tb: TimeBase) -> None:
+    """A ``foxglove.PoseInFrame``-like JSON pose with its exact ``t_s`` (old recordings)."""
+    doc = json.loads(data)
+    pos, q = doc["pose"]["position"], doc["pose"]["orientation"]
+    pose = MocapPose(
+        t_s=float(doc["t_s"]),
+        pos_enu_m=(pos["x"], pos["y"], pos["z"]),
+        quat_enu_flu_wxyz=(q["w"], q["x"], q["y"], q["z"]),
+        seq=int(doc.get("seq", 0)),
+    )
+    rec.poses.append(pose)
+    rec._pose_by_ns[tb.ns(pose.t_s)] = pose
+
+
 def _decode(rec: Recording, m: RawMessage, decoders: Any, tb: TimeBase) -> None:
     rec.topics[m.topic] = rec.topics.get(m.topic, 0) + 1
-    if m.topic == TF_TOPIC:
+    if m.topic == _LEGACY_POSE_TOPIC:
+        _legacy_pose(rec, m.data, tb)
+    elif m.topic == TF_TOPIC:
         decode = decoders.decoder_for(m.encoding, m.schema)
         tf = decode(m.data)
         if tf.child_frame_id != VEHICLE_FRAME:

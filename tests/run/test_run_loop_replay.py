@@ -280,3 +280,61 @@ def test_replay_cli_with_tampered_observation(tmp_path: Path, mission, capsys) -
 def test_replay_bad_input(tmp_path: Path, capsys) -> None:
     assert cli_replay.main([str(tmp_path / "nowhere")]) == 2
     assert "no such recording" in capsys.readouterr().err
+
+
+def test_a_recording_from_before_foxglove_sdk_still_replays(
+    tmp_path: Path, mission, capsys
+) -> None:
+    """The format the mcap JSON writer wrote (no time metadata, mission seconds as log time,
+    JSON poses with their exact t_s, topics without a leading '/'), written here with
+    ``mcap``'s own writer from a new recording's content."""
+    from mcap.writer import Writer
+
+    new = tmp_path / "new"
+    new.mkdir()
+    _fly(new, mission)
+    rec = read_recording(new)
+    old = tmp_path / "old"
+    old.mkdir()
+    with open(old / RECORDING_NAME, "wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="rhtl")
+        sid = w.register_schema(name="rhtl.Json", encoding="jsonschema", data=b'{"type":"object"}')
+        ch = {
+            t: w.register_channel(topic=t, message_encoding="json", schema_id=sid)
+            for t in (
+                "rhtl/quad/mocap/pose",
+                "rhtl/quad/vision/observation",
+                "rhtl/quad/planner/decision",
+            )
+        }
+
+        def put(topic: str, t_s: float, data: bytes) -> None:
+            w.add_message(
+                ch[topic], log_time=round(t_s * 1e9), data=data, publish_time=round(t_s * 1e9)
+            )
+
+        for p in rec.poses:
+            x, y, z = p.pos_enu_m
+            qw, qx, qy, qz = p.quat_enu_flu_wxyz
+            doc = {"pose": {"position": {"x": x, "y": y, "z": z},
+                            "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}},
+                   "seq": p.seq, "t_s": p.t_s}  # fmt: skip
+            put("rhtl/quad/mocap/pose", p.t_s, json.dumps(doc).encode())
+        for o in rec.observations:
+            put("rhtl/quad/vision/observation", o.t_s, o.to_bytes())
+        for d in rec.decisions:
+            put("rhtl/quad/planner/decision", d["t_s"], json.dumps(d).encode())
+        w.add_attachment(
+            create_time=0,
+            log_time=0,
+            name=MISSION_ATTACHMENT,
+            media_type="text/plain",
+            data=MISSION.encode(),
+        )
+        w.finish()
+    back = read_recording(old)
+    assert len(back.decisions) == len(rec.decisions) > 5 and len(back.poses) == len(rec.poses)
+    assert cli_replay.run_replay(old, controller_factory=lambda m, h: ShuttleController(m)) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["ok"] and report["reproduced"] == len(rec.decisions)
