@@ -178,6 +178,14 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 )
                 if progress is not None and args.live_port is not None:
                     progress(f"rhtl run: Foxglove live on ws://127.0.0.1:{recorder.live_port}")
+                # from here on a killed run leaves a summary that says "running", never "ok"
+                # (the closure reads result and flight as they are rebound below)
+                periodic = PeriodicSummary(
+                    run_dir / SUMMARY_NAME,
+                    lambda: _running_summary(
+                        args, mission, result, poses, floor, flight, wall0, stack
+                    ),
+                ).start()
                 recorder.attach(MISSION_ATTACHMENT, args.mission_path.read_bytes())
                 recorder.add_metadata(
                     "run",
@@ -219,12 +227,6 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     progress=None if console is not None else progress,
                 )
                 result = runner.result
-                periodic = PeriodicSummary(
-                    run_dir / SUMMARY_NAME,
-                    lambda: _running_summary(
-                        args, mission, result, poses, floor, flight, wall0, stack
-                    ),
-                ).start()
                 runner.run()
                 exit_code = {"ok": EXIT_OK, "aborted": EXIT_ABORTED, "stuck": EXIT_ABORTED}.get(
                     result.status, EXIT_FAILED
