@@ -54,7 +54,22 @@ def _wait_line(proc: subprocess.Popen, needle: str, timeout_s: float) -> list[st
     pytest.fail(f"no {needle!r} on stderr (exit {proc.poll()}): {''.join(seen)[-2000:]}")
 
 
+def _sitl_locator(run_dir: Path) -> str:
+    argv = next(
+        c["argv"]
+        for c in json.loads((run_dir / "processes.json").read_text())
+        if c["name"] == "sitl"
+    )
+    return argv[argv.index("--zenoh-listen") + 1]
+
+
 def test_kill_9_of_the_runner_loses_at_most_a_second(tmp_path: Path) -> None:
+    """Lost = the SITL's mission time when the runner is killed (heard by this test on the
+    SITL's own zenoh endpoint) minus the mission time of the last message recovered."""
+    from rhtl import keys
+    from rhtl.messages import ClockTick
+    from rhtl.zenoh_config import open_session
+
     run_dir = tmp_path / "killed"
     proc = subprocess.Popen(
         _rhtl("run", str(PAPER), "--speed", "1", "--duration-s", "150", "--record", str(run_dir)),
@@ -62,13 +77,27 @@ def test_kill_9_of_the_runner_loses_at_most_a_second(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         text=True,
     )
+    session = None
     try:
         _wait_line(proc, "step 4 ", 240)
+        session = open_session(connect=[_sitl_locator(run_dir)])
+        ticks: list[float] = []
+        sub = session.declare_subscriber(
+            keys.sim_clock(), lambda s: ticks.append(ClockTick.from_bytes(s.payload.to_bytes()).t_s)
+        )
+        deadline = time.monotonic() + 10
+        while len(ticks) < 10:
+            assert time.monotonic() < deadline, "no clock ticks from the SITL"
+            time.sleep(0.05)
         time.sleep(1.7)  # somewhere between two flushes, not right after a decision
         kill_utc_ns = time.time_ns()
         proc.send_signal(signal.SIGKILL)
+        kill_t_s = ticks[-1]
+        sub.undeclare()
         proc.wait(30)
     finally:
+        if session is not None:
+            session.close()
         if proc.poll() is None:
             proc.kill()
         _kill_children(run_dir)
@@ -81,9 +110,12 @@ def test_kill_9_of_the_runner_loses_at_most_a_second(tmp_path: Path) -> None:
     assert not back.complete
     assert back.mission_text is not None and back.decisions
     last_ns = max(m.log_time for m in raw_messages(back.path))
-    lost_s = (kill_utc_ns - last_ns) / 1e9
-    print(f"kill -9: {lost_s:.3f} s lost, {back.messages} messages recovered")
-    assert 0 <= lost_s < 1.0, lost_s
+    assert back.timebase is not None
+    lost_s = kill_t_s - back.timebase.t_s(last_ns)
+    behind_wall_s = (kill_utc_ns - last_ns) / 1e9  # includes the SITL lagging the wall clock
+    print(f"kill -9: {lost_s:.3f} s of flight lost ({behind_wall_s:.3f} s behind the wall clock), "
+          f"{back.messages} messages recovered")  # fmt: skip
+    assert -0.1 <= lost_s < 1.0, (lost_s, behind_wall_s)
     # replay takes what was recovered, says so, and reproduces every decision in it
     out = subprocess.run(
         _rhtl("replay", str(run_dir), "--plot"), capture_output=True, text=True, timeout=120
