@@ -338,3 +338,15 @@ def test_a_recording_from_before_foxglove_sdk_still_replays(
     assert cli_replay.run_replay(old, controller_factory=lambda m, h: ShuttleController(m)) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["ok"] and report["reproduced"] == len(rec.decisions)
+
+
+def test_replay_plot_path_ends_where_the_vehicle_ended() -> None:
+    """The last decision sent the vehicle on; motion capture saw it arrive: the cell path
+    (and its end marker) ends there, not one cell short."""
+    decisions = [
+        {"input_cell": [0, 0], "next_cell": [1, 0]},
+        {"input_cell": [1, 0], "next_cell": [2, 0]},
+    ]
+    assert cli_replay.visited_cells(decisions, last_cell=(2, 0)) == [(0, 0), (1, 0), (2, 0)]
+    # it landed before getting there: the path ends where it was
+    assert cli_replay.visited_cells(decisions, last_cell=(1, 0)) == [(0, 0), (1, 0)]
