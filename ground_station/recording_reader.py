@@ -181,10 +181,10 @@ def read_recording(path: Path) -> Recording:
     if not rec.complete and not rec.metadata and not raw:
         raise RecordingError(f"{path}: not a readable MCAP file ({rec.damage})")
     time_meta = rec.metadata.get(TIME_METADATA)
-    if time_meta is None and any(m.topic in _LEGACY_TOPICS for m in raw):
+    raw = [_from_legacy(m) for m in raw]  # rhtl's channels were the bare zenoh keys
+    if time_meta is None and any(m.topic == _LEGACY_POSE_TOPIC for m in raw):
         # a recording from before foxglove-sdk: mission seconds as log time, JSON poses
         rec.timebase = TimeBase(0)
-        raw = [_from_legacy(m) for m in raw]
     else:
         try:
             rec.timebase = TimeBase(int((time_meta or {})["utc_at_zero_ns"]))
