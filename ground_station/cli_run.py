@@ -307,10 +307,16 @@ def _running_summary(
     wall0: float,
     stack: Stack,
 ) -> dict[str, Any]:
-    """The summary of the flight so far; never "ok" (the run has not ended)."""
-    doc = _summarise(args, mission, result, poses, list(floor), flight, wall0, stack.clock.now_s())
+    """The summary of the flight so far; never "ok" (the run has not ended). Safety is not
+    judged here: ``track_safety`` over a whole flight's track costs ~0.35 s of CPU (18 000
+    poses), taken from the setpoint and motion-capture threads every period; it is judged
+    once, at the end (``violations`` and ``min_distance_to_avoid_m`` are null until then)."""
+    no_track = PoseTracker(mission.grid, keep=1)
+    doc = _summarise(args, mission, result, no_track, [], flight, wall0, stack.clock.now_s())
     doc["status"] = RUNNING
     doc["reason"] = "the run has not ended (if it is not running, it was killed here)"
+    doc["violations"] = doc["min_distance_to_avoid_m"] = None
+    doc["poses"] = len(poses.track)
     return doc
 
 

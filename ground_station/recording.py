@@ -75,7 +75,7 @@ CHUNK_BYTES = 256 * 1024  # target uncompressed chunk; a flush usually ends a ch
 FLUSH_WALL_S = 0.25
 FLUSH_MISSION_S = 0.5
 STATIC_EVERY_WALL_S = 2.0  # the grid, static requests, mount: again for late live viewers
-PATH_EVERY_MISSION_S = 0.5
+PATH_EVERY_MISSION_S = 1.0
 MAX_FLIGHT_DOC_BYTES = 64 * 1024
 
 # Foxglove's channels
