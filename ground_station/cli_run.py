@@ -53,7 +53,6 @@ from ground_station.run_summary import (
     avoid_timeline_from_mission,
     build_summary,
 )
-from rhtl import keys
 from rhtl.mission import (
     Mission,
     MissionError,
@@ -173,7 +172,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 subscribe_inputs(stack, poses, observations, floor)
                 stack.pose_source.add_listener(recorder.write_pose)
                 wait_inputs(sup, poses, observations, args.startup_timeout_s, need_vision=True)
-                flight = make_flight(mission, stack, args, run_dir, poses)
+                flight = make_flight(args.mission_path, stack, args, run_dir, sup)
                 recorder.write_json(RUN_TOPIC, {"event": "take_off", "t_s": stack.clock.now_s()})
                 runner = MissionRunner(
                     mission,
@@ -249,12 +248,11 @@ def _raise_priority() -> None:
 
 
 def _decision_sink(recorder: RunRecorder, session: Any):
-    key = keys.planner_decision()
+    """Decisions go to the recording; the flight interface gets its typed command from the
+    :class:`rhtl.onboard_client.OnboardClient` on :func:`rhtl.keys.planner_decision`."""
 
     def sink(doc: dict[str, Any]) -> None:
         recorder.write_decision(doc)
-        with contextlib.suppress(Exception):
-            session.put(key, json.dumps(doc, separators=(",", ":")).encode())
 
     return sink
 
@@ -282,6 +280,21 @@ def _flight_stats(flight: Any) -> tuple[float | None, list[Any]]:
     return (None if hz is None else float(hz)), [
         f if isinstance(f, dict | str) else str(f) for f in failsafes
     ]
+
+
+FLIGHT_TIMING = (
+    "setpoint_period_ms_p50", "setpoint_period_ms_p99", "setpoint_jitter_ms",
+    "mocap_to_setpoint_ms_p50", "mocap_to_setpoint_ms_p99", "setpoint_compute_ms_p99",
+    "decision_to_setpoint_ms_p50", "decision_to_setpoint_ms_p99", "max_excursion_m",
+    "setpoints_sent",
+)  # fmt: skip
+
+
+def _flight_timing(flight: Any) -> dict[str, Any]:
+    """The flight interface's timing figures as the onboard process last reported them."""
+    stats = getattr(flight, "stats", None) if flight is not None else None
+    doc = stats if isinstance(stats, dict) else {}
+    return {k: doc.get(k) for k in FLIGHT_TIMING}
 
 
 def _summarise(
@@ -324,6 +337,7 @@ def _summarise(
             "t_takeoff_s": None if result.t_takeoff_s is None else round(result.t_takeoff_s, 3),
             "flight_s": None if result.t_end_s is None else round(result.t_end_s - t0, 3),
             "truth": "sitl floor" if floor else "mission file",
+            "flight": _flight_timing(flight),
         },
     )
 

@@ -43,6 +43,7 @@ from typing import Any, Protocol
 from ground_station.planner.controller import Decision
 from ground_station.run_summary import Deferral, Served, Visit
 from rhtl.clock import Clock
+from rhtl.flight import Flight, FlightAborted, FlightError, OnboardLost
 from rhtl.grid import Cell, Grid
 from rhtl.messages import MessageError, MocapPose, Observation
 from rhtl.mission import Mission
@@ -112,14 +113,6 @@ def decision_to_json(d: Decision) -> dict[str, Any]:
 
 class Controller(Protocol):
     def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Decision: ...
-
-
-class Flight(Protocol):
-    def take_off(self) -> Any: ...
-
-    def fly_to(self, cell: Cell) -> Any: ...
-
-    def land(self) -> Any: ...
 
 
 class PoseTracker:
@@ -305,12 +298,19 @@ class MissionRunner:
         try:
             try:
                 self.flight.take_off()
-            except RuntimeError as exc:  # FlightAborted: refused arming, take-off, offboard
+            except FlightError as exc:  # refused arming, take-off, offboard; onboard lost
                 res.status, res.reason = "failed", f"take-off: {exc}"
                 log.error(res.reason)
                 return res
             res.t_takeoff_s = self.clock.now_s()
-            self._loop()
+            try:
+                self._loop()
+            except OnboardLost as exc:  # the planner cannot fly what it decides: stop
+                res.status, res.reason = "failed", f"flight interface lost: {exc}"
+                log.error(res.reason)
+            except FlightAborted as exc:  # a failsafe while hovering
+                res.status, res.reason = "aborted", f"flight: {exc}"
+                log.error(res.reason)
         except KeyboardInterrupt:
             res.status, res.reason = "interrupted", "interrupted by the user"
             raise
@@ -381,9 +381,7 @@ class MissionRunner:
                     log.info(
                         "no feasible plan at %s with unknown cells in view; sensing again", cell
                     )
-                    hold = getattr(self.flight, "hold", None)
-                    if hold is not None:
-                        hold(self.hover_s)
+                    self.flight.hold(self.hover_s)
                     continue
             retry_until = None
             if doc["status"] != "ok":
@@ -393,17 +391,18 @@ class MissionRunner:
             nxt = doc["next_cell"]
             if nxt is None or tuple(nxt) == cell:
                 # hover (the flight interface holds the cell); decide again on a fresh observation
-                hold = getattr(self.flight, "hold", None)
-                if hold is not None:
-                    hold(self.hover_s)
+                self.flight.hold(self.hover_s)
                 continue
             try:
-                reached = self.flight.fly_to((nxt[0], nxt[1]))
-            except RuntimeError as exc:  # FlightAborted: a failsafe has started a landing
+                target = doc["target_cell"]
+                reached = self.flight.fly_to(
+                    (nxt[0], nxt[1]), target=None if target is None else (target[0], target[1])
+                )
+            except FlightAborted as exc:  # a failsafe has started a landing
                 res.status, res.reason = "aborted", f"flight: {exc}"
                 log.error("flight aborted on the way to %s: %s", nxt, exc)
                 return
-            arrival_t = float(getattr(reached, "t_s", self.clock.now_s()))
+            arrival_t = reached.t_s
             commanded = (nxt[0], nxt[1])
             cell, pose = self._mocap_cell(commanded)
             if cell != commanded:

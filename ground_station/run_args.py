@@ -145,6 +145,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=60.0,
         help="wall seconds each child may take to become ready (default 60)",
     )
+    ap.add_argument(
+        "--onboard", choices=("child", "remote"), default="child",
+        help="start the flight interface (`rhtl onboard`) as a child here (default), or use "
+        "one already running next to the autopilot (remote: --autopilot is then its business)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--setpoint-on-pose", action="store_true",
+        help="the onboard child computes a setpoint on each motion-capture pose",
+    )  # fmt: skip
     ap.add_argument("--no-plot", action="store_true", help="skip DIR/trajectory.png")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
@@ -172,6 +181,8 @@ class RunArgs:
     quiet: bool
     camera: tuple[str, ...] = ()  # `rhtl camera` options, real flights only
     gcs: str | None = None  # the SITL's GCS link (with --sitl)
+    onboard: str = "child"  # child: start `rhtl onboard` here; remote: one runs elsewhere
+    setpoint_on_pose: bool = False
 
 
 def parse_args(argv: list[str]) -> RunArgs:
@@ -283,4 +294,6 @@ def parse_args(argv: list[str]) -> RunArgs:
         plot=not ns.no_plot,
         quiet=ns.quiet,
         gcs=ns.gcs,
+        onboard=ns.onboard,
+        setpoint_on_pose=ns.setpoint_on_pose,
     )

@@ -13,8 +13,11 @@ Design decisions:
   bridge connect to it (and to ``--zenoh-connect`` peers, e.g. the vehicle's camera).
 * One zenoh session, opened here and passed down. Camera frames and clock ticks are
   downsampled by zenoh on ingress (:func:`open_ground_session`). One clock: the SITL's
-  simulated clock followed with extrapolation (:mod:`ground_station.sim_clock`), or the wall
+  simulated clock followed with extrapolation (:func:`rhtl.clock_source.follow_sim_clock`), or the wall
   clock on a real flight.
+* The flight interface is its own process (``rhtl onboard``, :func:`make_flight`), started
+  here as a child or already running on the vehicle (``--onboard remote``), and driven over
+  zenoh by :class:`rhtl.onboard_client.OnboardClient`.
 * The SITL slows down rather than bursting when it falls behind (its ``--max-lag-ms``, 50 ms
   by default), which every follower needs; the vision process runs :data:`VISION_NICE` below
   this process.
@@ -23,7 +26,6 @@ Design decisions:
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import logging
 import time
@@ -37,7 +39,7 @@ from rhtl import keys
 from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
 from rhtl.messages import MessageError
-from rhtl.mission import Mission
+from rhtl.onboard_client import OnboardClient
 from rhtl.processes import (
     ChildError,
     ProcessSupervisor,
@@ -75,8 +77,10 @@ class Stack:
     zenoh_endpoint: str
     sitl_ready: dict[str, Any] | None
     subscribers: list[Any]
-    pose_source: Any = None  # the PoseTracker: the flight interface's pose source
+    pose_source: Any = None  # the PoseTracker: the runner's and the recorder's poses
     closers: list[Any] = field(default_factory=list)
+    onboard_connect: list[str] = field(default_factory=list)  # what `rhtl onboard` connects to
+    onboard_listen: str | None = None  # where it listens (real flights: the sensors reach it)
 
 
 def open_ground_session(
@@ -150,6 +154,8 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
             camera_rate_hz=args.camera_rate_hz,
         )
         vision_connect = [endpoint, own]
+        onboard_connect = [endpoint, own]
+        onboard_listen = None
     else:
         endpoint = _connect_locator(args.zenoh_listen)
         autopilot_url = str(args.autopilot)
@@ -161,11 +167,15 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
             camera_rate_hz=args.camera_rate_hz,
         )
         vision_connect = [endpoint, *args.zenoh_connect]
+        onboard_connect = [endpoint, *args.zenoh_connect]
+        onboard_listen = f"tcp/127.0.0.1:{free_tcp_port()}" if args.onboard == "child" else None
     vision_listen = f"tcp/127.0.0.1:{free_tcp_port()}"
     # real-flight sensor children (mocap bridge, camera) reach us, the vision process and the
     # remote peers directly: zenoh peers do not route for each other
-    sensor_connect = [endpoint, *args.zenoh_connect] + (
-        [vision_listen] if args.vision_process else []
+    sensor_connect = (
+        [endpoint, *args.zenoh_connect]
+        + ([vision_listen] if args.vision_process else [])
+        + ([onboard_listen] if onboard_listen else [])
     )
     if not args.sitl and args.mocap and args.mocap != "zenoh":
         sup.start(
@@ -218,39 +228,52 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
         zenoh_endpoint=endpoint,
         sitl_ready=ready,
         subscribers=subscribers,
+        onboard_connect=onboard_connect,
+        onboard_listen=onboard_listen,
     )
+
+
+def onboard_argv(mission_path: Path, stack: Stack, args: RunArgs, run_dir: Path) -> list[str]:
+    """The command line of the ``rhtl onboard`` child: the autopilot, the zenoh peers, the
+    clock, the run's ``flight.tlog``. Link loss after three missed 1 Hz heartbeats (MAVSDK's
+    timeout) rather than one and a half: a single late heartbeat must not land a mission."""
+    argv = [str(mission_path), "--autopilot", stack.autopilot_url,
+            "--tlog", str(run_dir / "flight.tlog"), "--link-lost-s", f"{LINK_LOST_S:g}",
+            "--startup-timeout-s", f"{args.startup_timeout_s:g}"]  # fmt: skip
+    argv += [a for ep in stack.onboard_connect for a in ("--zenoh-connect", ep)]
+    if stack.onboard_listen:
+        argv += ["--zenoh-listen", stack.onboard_listen]
+    if args.sitl:
+        argv.append("--sim-clock")
+    if args.signing_key:
+        argv += ["--signing-key", args.signing_key]
+    if args.setpoint_on_pose:
+        argv.append("--setpoint-on-pose")
+    return argv
 
 
 def make_flight(
-    mission: Mission, stack: Stack, args: RunArgs, run_dir: Path, poses: PoseTracker
-) -> Any:
-    """The flight interface over the MAVLink backend (issue 5's API)."""
-    from onboard.flight_interface import FlightInterface
-    from onboard.mavlink_backend import MavlinkBackend
-    from onboard.safety import DEFAULT_LIMITS
+    mission_path: Path, stack: Stack, args: RunArgs, run_dir: Path, sup: ProcessSupervisor
+) -> OnboardClient:
+    """The flight interface: ``rhtl onboard`` started as a child (``--onboard child``, the
+    default) or one already running elsewhere (``--onboard remote``), and the client that
+    drives it. A child that exits is an onboard process lost."""
+    check_alive = None
+    if args.onboard == "child":
+        child = sup.start(
+            "onboard", rhtl_argv("onboard", *onboard_argv(mission_path, stack, args, run_dir))
+        )
+        child.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
 
-    backend = MavlinkBackend(
-        stack.autopilot_url,
-        stack.clock,
-        signing_key=args.signing_key,
-        tlog_path=str(run_dir / "flight.tlog"),
-    )
-    backend.connect()
-    stack.closers.append(backend.close)
-    # link loss after three missed 1 Hz heartbeats (MAVSDK's timeout) rather than one and a
-    # half: a single late heartbeat must not land a mission; the motion-capture limits stay
-    limits = dataclasses.replace(
-        DEFAULT_LIMITS, link_lost_s=max(DEFAULT_LIMITS.link_lost_s, LINK_LOST_S)
-    )
-    return FlightInterface(
-        backend,
-        mission.grid,
-        mission.vehicle.altitude_m,
-        stack.clock,
-        stack.pose_source,
-        session=stack.session,
-        limits=limits,
-    )
+        def check_alive() -> None:
+            status = child.poll()
+            if status is not None:
+                raise ChildError(f"rhtl onboard exited with status {status}" + child._tail_suffix())
+
+    client = OnboardClient(stack.session, stack.clock, check_alive=check_alive)
+    stack.closers.append(client.close)
+    client.wait_ready(args.startup_timeout_s)
+    return client
 
 
 def wait_inputs(

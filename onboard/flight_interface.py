@@ -32,7 +32,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,25 +45,14 @@ from onboard.safety import DEFAULT_LIMITS, Action, SafetyLimits, SafetyMonitor, 
 from onboard.vector_field import DEFAULT_FIELD_PARAMS, CellTransitionField, FieldParams, Rect
 from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled, FollowerClock
+from rhtl.flight import CellReached, FlightAborted
 from rhtl.frames import enu_to_ned, yaw_enu_to_ned
 from rhtl.grid import Cell, Grid
 from rhtl.messages import MocapPose
 
 log = logging.getLogger(__name__)
 
-
-class FlightAborted(RuntimeError):
-    """A failsafe ended the flight (a landing has been started). ``reason`` says why."""
-
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
-
-
-@dataclass(frozen=True)
-class CellReached:
-    cell: Cell
-    t_s: float  # clock time of arrival
+__all__ = ["CellReached", "FlightAborted", "FlightInterface", "FlightStats"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +65,8 @@ class FlightStats:
     mocap_to_setpoint_ms_p50: float | None  # wall ms from pose arrival to the setpoint sent from it
     mocap_to_setpoint_ms_p99: float | None
     setpoint_compute_ms_p99: float | None  # wall ms from reading the pose to the setpoint sent
+    decision_to_setpoint_ms_p50: float | None  # wall ms from a command sent to its first setpoint
+    decision_to_setpoint_ms_p99: float | None
     max_excursion_m: float
     failsafes: tuple[dict[str, object], ...]
     transitions: tuple[dict[str, object], ...]
@@ -90,6 +81,8 @@ class FlightStats:
             "mocap_to_setpoint_ms_p50": _r(self.mocap_to_setpoint_ms_p50),
             "mocap_to_setpoint_ms_p99": _r(self.mocap_to_setpoint_ms_p99),
             "setpoint_compute_ms_p99": _r(self.setpoint_compute_ms_p99),
+            "decision_to_setpoint_ms_p50": _r(self.decision_to_setpoint_ms_p50),
+            "decision_to_setpoint_ms_p99": _r(self.decision_to_setpoint_ms_p99),
             "max_excursion_m": round(self.max_excursion_m, 4),
             "failsafes": list(self.failsafes),
         }
@@ -97,6 +90,10 @@ class FlightStats:
 
 def _r(x: float | None) -> float | None:
     return None if x is None else round(x, 3)
+
+
+def _pct(xs: list[float], q: float) -> float | None:
+    return float(np.percentile(xs, q)) if xs else None
 
 
 @dataclass
@@ -115,6 +112,7 @@ class _Record:
     send_t_s: list[float] = field(default_factory=list)
     latency_ms: list[float] = field(default_factory=list)
     compute_ms: list[float] = field(default_factory=list)
+    decision_ms: list[float] = field(default_factory=list)
     max_excursion_m: float = 0.0
 
 
@@ -139,6 +137,7 @@ class FlightInterface:
         move_timeout_s: float = 30.0,
         ready_timeout_s: float = 20.0,
         pose_times_on_clock: bool | None = None,
+        setpoint_on_pose: bool = False,
     ) -> None:
         if not 10.0 <= setpoint_hz <= 100.0:
             raise ValueError(f"setpoint rate {setpoint_hz} Hz: expected 10..100 Hz")
@@ -188,6 +187,16 @@ class FlightInterface:
         self._first_seen_s = 0.0
         self._rec = _Record()
         self._land_lock = threading.Lock()
+        # one setpoint at a time, from the loop, a new move (decision -> setpoint without
+        # waiting for the next tick) or a new pose (setpoint_on_pose)
+        self._step_lock = threading.Lock()
+        self._last_sent_s: float | None = None
+        self.setpoint_on_pose = setpoint_on_pose
+        if setpoint_on_pose:
+            add_listener = getattr(pose_source, "add_listener", None)
+            if add_listener is None:
+                raise ValueError("setpoint_on_pose needs a pose source with listeners")
+            add_listener(self._on_pose)
 
     # ------------------------------------------------------------------ helpers
     def _rect(self, cell: Cell) -> Rect:
@@ -220,9 +229,11 @@ class FlightInterface:
             raise FlightAborted(self._abort)
 
     # ------------------------------------------------------------------ take off
-    def take_off(self) -> CellReached:
+    def take_off(self, preflight: Callable[[], None] | None = None) -> CellReached:
         """Heartbeat and health, arm, climb, stream setpoints, enter OFFBOARD/GUIDED
-        (confirmed from the heartbeat) and settle over the start cell."""
+        (confirmed from the heartbeat) and settle over the start cell. ``preflight`` runs
+        once the autopilot is ready and motion capture is forwarded, before arming; it
+        refuses the take-off by raising :class:`FlightAborted` (nothing has moved)."""
         self._raise_if_aborted()
         t = self.clock.now_s
         try:
@@ -232,6 +243,8 @@ class FlightInterface:
             ):  # an estimator that needs external vision is healthy only with it
                 self._forwarder.start()
             self.backend.wait_ready(self.health, timeout_s=self.ready_timeout_s)
+            if preflight is not None:
+                preflight()
             start = self._cell_now()
             self._cell = start
             self.safety.transition(State.ARMING, t(), f"ready over cell {list(start)}")
@@ -291,8 +304,16 @@ class FlightInterface:
                 (r,), self.clock.now_s(),
             )  # fmt: skip
 
-    def fly_to(self, cell: Sequence[int]) -> CellReached:
-        """Fly to an adjacent cell (or dwell in the current one) and return on arrival."""
+    def fly_to(
+        self,
+        cell: Sequence[int],
+        target: Sequence[int] | None = None,
+        command_mono_s: float | None = None,
+    ) -> CellReached:
+        """Fly to an adjacent cell (or dwell in the current one) and return on arrival. The
+        first setpoint towards it is sent at once, not at the next tick; ``command_mono_s``
+        (the ``time.monotonic()`` the command was sent) times that decision → setpoint;
+        ``target`` (where the planner is heading) is for the record only."""
         self._raise_if_aborted()
         if self._cell is None or self._loop_thread is None:
             raise RuntimeError("fly_to before take_off")
@@ -314,7 +335,57 @@ class FlightInterface:
                 cur, target, CellTransitionField(cr, tr, self.field_params),
                 ArrivalDetector(tr, self.arrival_params), (cr, tr) if cr != tr else (tr,), now,
             )  # fmt: skip
+        self._step_now()
+        if command_mono_s is not None:
+            self._rec.decision_ms.append((time.monotonic() - command_mono_s) * 1000.0)
         return self._wait_move()
+
+    def hold_current_cell(self, reason: str) -> None:
+        """Give up the move under way and hold the cell the vehicle is in (the planner has
+        gone silent): a waiting :meth:`fly_to` returns that cell as reached."""
+        if self._loop_thread is None or self._abort is not None:
+            return
+        try:
+            here = self._cell_now()
+        except FlightAborted:
+            return
+        r = self._rect(here)
+        now = self.clock.now_s()
+        with self._cond:
+            move = self._move
+            if move is None or move.reached is not None:
+                return  # already holding
+            log.warning("holding in %s: %s", list(here), reason)
+            reached = CellReached(here, now)
+            move.reached = reached
+            move.target = here
+            self._move = _Move(
+                here, here, CellTransitionField(r, r, self.field_params), None, (r,), now,
+                reached=reached,
+            )  # fmt: skip
+            self._cond.notify_all()
+        self.safety.record_failsafe(now, "planner_silent", f"{reason}; holding in {list(here)}")
+        self._step_now()
+
+    def _step_now(self) -> None:
+        """One setpoint now, outside the loop's schedule (never concurrently with it)."""
+        if self._loop_thread is None or self._stop_loop.is_set():
+            return
+        try:
+            with self._step_lock:
+                if not self._stop_loop.is_set() and not self._step(scheduled=False):
+                    self._stop_loop.set()
+        except (ClockClosed, ClockStalled) as exc:
+            self._abort_and_land(f"clock stopped: {exc}", land=False)
+        except BackendError as exc:
+            self._abort_and_land(f"autopilot link failed: {exc}", land=False)
+
+    def _on_pose(self, _pose: MocapPose) -> None:
+        """setpoint_on_pose: a setpoint from each new pose, at most one per 3/4 period; the
+        loop's tick then only fills gaps in the motion capture."""
+        last = self._last_sent_s
+        if last is None or self.clock.now_s() - last >= 0.75 * self.period_s:
+            self._step_now()
 
     def _wait_move(self) -> CellReached:
         with self._cond:
@@ -355,8 +426,15 @@ class FlightInterface:
         next_t = self.clock.now_s()
         try:
             while not self._stop_loop.is_set():
-                if not self._step():
-                    return
+                with self._step_lock:
+                    last = self._last_sent_s
+                    fresh = (
+                        self.setpoint_on_pose
+                        and last is not None
+                        and self.clock.now_s() - last < 0.75 * self.period_s
+                    )
+                    if not fresh and not self._stop_loop.is_set() and not self._step():
+                        return
                 next_t += self.period_s
                 now = self.clock.now_s()
                 if next_t < now - 2 * self.period_s:  # fell far behind: restart the grid
@@ -367,8 +445,9 @@ class FlightInterface:
         except BackendError as exc:
             self._abort_and_land(f"autopilot link failed: {exc}", land=False)
 
-    def _step(self) -> bool:
-        """One setpoint. False when the loop must end (abort)."""
+    def _step(self, scheduled: bool = True) -> bool:
+        """One setpoint. False when the loop must end (abort). ``scheduled``: sent on the
+        loop's tick (setpoint_on_pose makes every setpoint count as one)."""
         t = self.clock.now_s()
         step_wall = time.monotonic()
         pose, pose_clock, pose_wall = self._pose_sample()
@@ -431,7 +510,9 @@ class FlightInterface:
         vel_ned = enu_to_ned(vel_enu.tolist())
         self.backend.set_velocity(vel_ned, self.yaw_ned_rad)
         sent_wall = time.monotonic()
-        self._rec.send_t_s.append(t)
+        self._last_sent_s = t
+        if scheduled or self.setpoint_on_pose:
+            self._rec.send_t_s.append(t)
         self._rec.compute_ms.append((sent_wall - step_wall) * 1000.0)
         if pose is not None and pose_wall is not None:
             self._rec.latency_ms.append((sent_wall - pose_wall) * 1000.0)
@@ -565,9 +646,9 @@ class FlightInterface:
             setpoint_jitter_ms=float(np.std(periods_ms)),
             mocap_to_setpoint_ms_p50=None if lat is None else float(np.percentile(lat, 50)),
             mocap_to_setpoint_ms_p99=None if lat is None else float(np.percentile(lat, 99)),
-            setpoint_compute_ms_p99=float(np.percentile(self._rec.compute_ms, 99))
-            if self._rec.compute_ms
-            else None,
+            setpoint_compute_ms_p99=_pct(self._rec.compute_ms, 99),
+            decision_to_setpoint_ms_p50=_pct(self._rec.decision_ms, 50),
+            decision_to_setpoint_ms_p99=_pct(self._rec.decision_ms, 99),
             max_excursion_m=self._rec.max_excursion_m,
             failsafes=tuple(self.safety.failsafes),
             transitions=tuple(t.to_json_dict() for t in self.safety.transitions),

@@ -26,6 +26,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     ),
     "sitl": ("sitl.cli", "start the bundled quadrotor SITL (MAVLink, mocap, camera on zenoh)"),
     "fly": ("onboard.cli_fly", "fly a given cell path with the vector-field controller"),
+    "onboard": (
+        "onboard.cli",
+        "the flight interface as its own process: planner commands in over zenoh, MAVLink out",
+    ),
     "preflight": (
         "onboard.preflight",
         "check (and --fix) a real PX4/ArduPilot's set-up for a mocap-only flight",
@@ -53,6 +57,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 SECURITY_ROLES: dict[str, str] = {
     "sitl": "sitl",
     "fly": "onboard",
+    "onboard": "onboard",
     "vision": "vision",
     "run": "ground",
     "mocap-bridge": "mocap",

@@ -41,8 +41,25 @@ def vision_observation(vehicle: str = DEFAULT_VEHICLE) -> str:
 
 
 def planner_decision(vehicle: str = DEFAULT_VEHICLE) -> str:
-    """Planner decisions (JSON), for recording and monitoring."""
+    """The planner's commands to the flight interface
+    (:class:`rhtl.onboard_messages.FlightCommand`)."""
     return f"rhtl/{_check(vehicle)}/planner/decision"
+
+
+def planner_heartbeat(vehicle: str = DEFAULT_VEHICLE) -> str:
+    """The planner is alive (:class:`rhtl.onboard_messages.PlannerHeartbeat`)."""
+    return f"rhtl/{_check(vehicle)}/planner/heartbeat"
+
+
+def onboard_state(vehicle: str = DEFAULT_VEHICLE) -> str:
+    """The flight interface's state at 10 Hz, its heartbeat
+    (:class:`rhtl.onboard_messages.OnboardState`)."""
+    return f"rhtl/{_check(vehicle)}/onboard/state"
+
+
+def onboard_arrival(vehicle: str = DEFAULT_VEHICLE) -> str:
+    """A command finished: the cell reached (:class:`rhtl.onboard_messages.Arrival`)."""
+    return f"rhtl/{_check(vehicle)}/onboard/arrival"
 
 
 def flight_setpoint(vehicle: str = DEFAULT_VEHICLE) -> str:
@@ -88,12 +105,11 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     """Each role's traffic, read from the code that declares the publishers, subscribers and
     queryables (``docs/architecture.md`` lists the call sites):
 
-    * ``ground`` (``rhtl run``): decisions out; poses, observations, the onboard state,
-      frames (recorded), the clock and the floor in. The flight interface still runs inside
-      ``rhtl run``; its setpoints and status belong to ``onboard`` all the same, so a secured
-      ``rhtl run`` keeps them in-process.
-    * ``onboard`` (``rhtl fly``, the flight interface): setpoints and status out; poses and
-      the clock in.
+    * ``ground`` (``rhtl run``, ``rhtl fly``): decisions and planner heartbeats out; poses,
+      observations, the onboard state, arrivals, setpoints and status, frames (recorded),
+      the clock and the floor in.
+    * ``onboard`` (``rhtl onboard``, the flight interface): state, arrivals, setpoints and
+      status out; decisions, planner heartbeats, poses and the clock in.
     * ``vision``: observations out; poses and frames in.
     * ``mocap`` (the motion-capture bridge) and ``camera``: their one stream out.
     * ``sitl``: poses, frames, clock and floor out; serves the control queryable.
@@ -102,12 +118,21 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     pose, frame = mocap_pose(vehicle), camera_frame(vehicle)
     observation, decision = vision_observation(vehicle), planner_decision(vehicle)
     setpoint, status = flight_setpoint(vehicle), flight_status(vehicle)
+    heartbeat, state, arrival = (
+        planner_heartbeat(vehicle), onboard_state(vehicle), onboard_arrival(vehicle)
+    )  # fmt: skip
     table = {
         "ground": RoleTraffic(
-            publishes=(decision,),
-            subscribes=(pose, observation, setpoint, status, frame, sim_clock(), sim_floor()),
+            publishes=(decision, heartbeat),
+            subscribes=(
+                *(pose, observation, setpoint, status, state, arrival, frame),
+                *(sim_clock(), sim_floor()),
+            ),
         ),
-        "onboard": RoleTraffic(publishes=(setpoint, status), subscribes=(pose, sim_clock())),
+        "onboard": RoleTraffic(
+            publishes=(setpoint, status, state, arrival),
+            subscribes=(pose, sim_clock(), decision, heartbeat),
+        ),
         "vision": RoleTraffic(publishes=(observation,), subscribes=(pose, frame)),
         "mocap": RoleTraffic(publishes=(pose,)),
         "camera": RoleTraffic(publishes=(frame,)),

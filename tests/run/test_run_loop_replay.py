@@ -124,7 +124,10 @@ class FakeWorld:
     def take_off(self):
         self._sense()
 
-    def fly_to(self, cell):
+    def hold(self, duration_s):
+        pass
+
+    def fly_to(self, cell, target=None):
         assert abs(cell[0] - self.cell[0]) + abs(cell[1] - self.cell[1]) == 1
         self.clock.advance(1.0)
         self.cell = cell
