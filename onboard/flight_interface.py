@@ -353,8 +353,9 @@ class FlightInterface:
         now = self.clock.now_s()
         with self._cond:
             move = self._move
-            if move is None or move.reached is not None:
-                return  # already holding
+            if move is None or move.reached is not None:  # between moves: holding already
+                self.safety.record_failsafe(now, "planner_silent", f"{reason}; holding")
+                return
             log.warning("holding in %s: %s", list(here), reason)
             reached = CellReached(here, now)
             move.reached = reached

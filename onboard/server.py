@@ -237,7 +237,9 @@ class OnboardServer:
 
     # ------------------------------------------------------------------ shutdown
     def close(self, land_timeout_wall_s: float = 60.0) -> None:
-        """Land if airborne (waiting up to ``land_timeout_wall_s``), then stop."""
+        """Land if airborne (waiting up to ``land_timeout_wall_s``), then stop; idempotent."""
+        if self._stop.is_set():
+            return
         if self.fi.state in AIRBORNE or self.fi.state == State.EMERGENCY:
             self._land("onboard process stopping")
         if self._landing is not None:
