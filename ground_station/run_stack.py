@@ -39,7 +39,7 @@ from rhtl import keys
 from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
 from rhtl.messages import MessageError
-from rhtl.onboard_client import OnboardClient
+from rhtl.onboard_client import OnboardClient, start_onboard_child
 from rhtl.processes import (
     ChildError,
     ProcessSupervisor,
@@ -260,16 +260,8 @@ def make_flight(
     drives it. A child that exits is an onboard process lost."""
     check_alive = None
     if args.onboard == "child":
-        child = sup.start(
-            "onboard", rhtl_argv("onboard", *onboard_argv(mission_path, stack, args, run_dir))
-        )
-        child.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
-
-        def check_alive() -> None:
-            status = child.poll()
-            if status is not None:
-                raise ChildError(f"rhtl onboard exited with status {status}" + child._tail_suffix())
-
+        argv = onboard_argv(mission_path, stack, args, run_dir)
+        check_alive = start_onboard_child(sup, argv, args.startup_timeout_s)
     client = OnboardClient(stack.session, stack.clock, check_alive=check_alive)
     stack.closers.append(client.close)
     client.wait_ready(args.startup_timeout_s)

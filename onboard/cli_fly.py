@@ -4,10 +4,12 @@ Takes off, flies the given path of adjacent cells with the vector fields, lands,
 prints a JSON summary as its last line: ``cells_reached`` (``[{"cell": [x, y], "t_s"}]``,
 seconds after take-off), ``max_excursion_m``, ``setpoint_hz`` and its jitter, ``failsafes``.
 
-With ``--sitl`` it starts the bundled SITL (``sitl.testing.start_sitl``), passes
-``--speed`` on, follows the SITL's clock from zenoh and connects to its MAVLink and zenoh
-endpoints. With ``--autopilot URL`` it flies a real (or external) autopilot on the wall
-clock, with motion capture from zenoh (``--zenoh-connect``/``--zenoh-listen``).
+A thin client: the flight interface is an ``rhtl onboard`` child (:mod:`onboard.cli`), driven
+over zenoh by :class:`rhtl.onboard_client.OnboardClient`, exactly as ``rhtl run`` drives it.
+With ``--sitl`` it also starts the bundled SITL as a child (:mod:`rhtl.processes`), passes
+``--speed`` on and follows the SITL's clock. With ``--autopilot URL`` it flies a real (or
+external) autopilot on the wall clock; the onboard child takes motion capture from zenoh
+(``--zenoh-connect``/``--zenoh-listen`` are passed to it).
 
 Exit status: 0 the path was flown and the vehicle landed, 1 the flight was aborted or
 failed, 2 bad input (one line on stderr naming what is wrong).
@@ -24,6 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from rhtl.cli_options import add_vehicle_option
 from rhtl.grid import Cell, Grid
 from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
 from rhtl.zenoh_config import make_config
@@ -102,7 +105,8 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         help="zenoh endpoint to listen on (real flights)",
     )
-    p.add_argument("--vehicle", default="quad", help="vehicle name in the zenoh keys")
+    add_vehicle_option(p)
+    p.add_argument("--skip-preflight", action="store_true", help="take off without the checks")
     p.add_argument(
         "--sitl-arg",
         action="append",
@@ -162,95 +166,111 @@ def main(argv: Sequence[str]) -> int:
     return 0 if summary["status"] == "ok" else 1
 
 
-def make_backend(kind: str, url: str, clock: Any, signing_key: str | None, tlog: str | None) -> Any:
-    if kind == "mavsdk":
-        from onboard.mavsdk_backend import MavsdkBackend
+def _sitl_argv(
+    mission_path: Path, args: argparse.Namespace, mav_port: int, zenoh: str
+) -> list[str]:
+    from onboard.param_sets import param_file
 
-        if signing_key:
-            raise BadInput(
-                "--signing-key needs the pymavlink backend (MAVSDK's python API does not expose signing)"
-            )
-        return MavsdkBackend(url, clock)
-    from onboard.mavlink_backend import MavlinkBackend
+    # a vehicle the lab has configured (rhtl preflight --fix on a real one)
+    argv = [str(mission_path), "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--gcs", "none",
+            "--zenoh-listen", zenoh, "--autopilot", args.sitl_autopilot, "--speed", f"{args.speed:g}",
+            "--no-camera", "--params", str(param_file(args.sitl_autopilot)), *args.sitl_arg]  # fmt: skip
+    if args.signing_key:
+        argv += ["--signing-key", args.signing_key]
+    return argv
 
-    return MavlinkBackend(url, clock, signing_key=signing_key, tlog_path=tlog)
+
+def _onboard_argv(
+    mission_path: Path, args: argparse.Namespace, url: str, connect: list[str], listen: list[str]
+) -> list[str]:
+    argv = [str(mission_path), "--autopilot", url, "--backend", args.backend,
+            "--vehicle", args.vehicle, "--startup-timeout-s", f"{args.timeout:g}"]  # fmt: skip
+    argv += [a for ep in connect for a in ("--zenoh-connect", ep)]
+    argv += [a for ep in listen for a in ("--zenoh-listen", ep)]
+    if args.sitl:
+        argv.append("--sim-clock")
+    if args.signing_key:
+        argv += ["--signing-key", args.signing_key]
+    if args.tlog:
+        argv += ["--tlog", args.tlog]
+    if args.skip_preflight:
+        argv.append("--skip-preflight")
+    return argv
 
 
 def fly(
     mission: Mission, mission_path: Path, path: list[Cell], args: argparse.Namespace
 ) -> dict[str, Any]:
-    """Fly ``path``; always lands and cleans up. Returns the summary."""
-    from onboard.flight_interface import FlightAborted, FlightInterface
-    from onboard.mocap_forwarder import MocapSubscriber
+    """Fly ``path`` through an ``rhtl onboard`` child (and a SITL child with ``--sitl``);
+    always lands and cleans up. Returns the summary."""
     from rhtl.clock import WallClock
     from rhtl.clock_source import follow_sim_clock
+    from rhtl.flight import FlightError
+    from rhtl.onboard_client import OnboardClient, start_onboard_child
+    from rhtl.processes import (
+        ChildError,
+        ProcessSupervisor,
+        free_tcp_port,
+        free_udp_port,
+        rhtl_argv,
+    )
     from rhtl.zenoh_config import open_session
 
     summary: dict[str, Any] = {"status": "failed", "cells_reached": [], "failsafes": []}
     with contextlib.ExitStack() as stack:
+        sup = stack.enter_context(ProcessSupervisor())
         try:
+            own = f"tcp/127.0.0.1:{free_tcp_port()}"
             if args.sitl:
-                from onboard.param_sets import param_file
-                from sitl.testing import start_sitl
-
-                # a vehicle the lab has configured (rhtl preflight --fix on a real one)
-                extra = ["--params", str(param_file(args.sitl_autopilot)), *args.sitl_arg]
-                if args.signing_key:
-                    extra += ["--signing-key", args.signing_key]
-                handle = start_sitl(
-                    str(mission_path), speed=args.speed, autopilot=args.sitl_autopilot,
-                    extra_args=extra, timeout_s=args.timeout,
-                )  # fmt: skip
-                stack.callback(handle.stop)
-                url, connect, listen = handle.mavlink_client_url, [handle.zenoh_endpoint], []
+                mav_port, zenoh = free_udp_port(), f"tcp/127.0.0.1:{free_tcp_port()}"
+                sitl = sup.start(
+                    "sitl", rhtl_argv("sitl", *_sitl_argv(mission_path, args, mav_port, zenoh))
+                )
+                sitl.wait_for_json_event("ready", timeout_s=args.timeout)
+                url, connect, listen = f"udpin://127.0.0.1:{mav_port}", [zenoh], []
             else:
                 url, connect, listen = args.autopilot, args.zenoh_connect, args.zenoh_listen
-            session = open_session(listen=listen, connect=connect)
+            session = open_session(listen=[own], connect=connect if args.sitl else [])
             stack.callback(session.close)
-            clock, _clock_sub = (
-                follow_sim_clock(session, args.timeout) if args.sitl else (WallClock(), None)
-            )
-            poses = MocapSubscriber(session, clock, vehicle=args.vehicle)
-            if poses.wait_first(args.timeout) is None:
-                hint = (
-                    ""
-                    if args.sitl or args.zenoh_connect
-                    else " (give --zenoh-connect to reach the mocap bridge or camera host)"
-                )
-                raise RuntimeError(f"no motion-capture pose within {args.timeout:.0f} s{hint}")
-            backend = make_backend(args.backend, url, clock, args.signing_key, args.tlog)
-            stack.callback(backend.close)
-            fi = FlightInterface(
-                backend,
-                mission.grid,
-                mission.vehicle.altitude_m,
-                clock,
-                poses,
-                session=session,
-                vehicle=args.vehicle,
-            )
+            clock: Any = WallClock()
+            if args.sitl:
+                clock, clock_sub = follow_sim_clock(session, args.timeout)
+                stack.callback(clock_sub.undeclare)
+            argv = _onboard_argv(mission_path, args, url, [*connect, own], listen)
+            check_alive = start_onboard_child(sup, argv, args.timeout)
+            client = OnboardClient(session, clock, vehicle=args.vehicle, check_alive=check_alive)
+            stack.callback(client.close)
+            client.wait_ready(args.timeout)
             try:
-                start = fi.take_off()
+                start = client.take_off()
                 t0 = start.t_s
                 summary["cells_reached"].append({"cell": list(start.cell), "t_s": 0.0})
+                here = start.cell
                 for cell in path:
-                    if cell == fi.cell and cell == path[0]:
+                    if cell == here and cell == path[0]:
                         continue
-                    r = fi.fly_to(cell)
+                    if abs(cell[0] - here[0]) + abs(cell[1] - here[1]) > 1:
+                        raise ValueError(
+                            f"cell {list(cell)} is not adjacent to the current cell {list(here)}"
+                        )
+                    r = client.fly_to(cell)
+                    here = r.cell
                     summary["cells_reached"].append(
                         {"cell": list(r.cell), "t_s": round(r.t_s - t0, 3)}
                     )
-                fi.land()
+                client.land()
                 summary["status"] = "ok"
-            except FlightAborted as exc:
-                summary["status"], summary["reason"] = "aborted", exc.reason
+            except FlightError as exc:
+                summary["status"] = "aborted"
+                summary["reason"] = getattr(exc, "reason", str(exc))
             except ValueError as exc:  # the path does not start next to where the vehicle is
                 summary["status"], summary["reason"] = "failed", str(exc)
             finally:
-                fi.land()
-                summary.update(fi.stats.to_json_dict())
-                summary["final_state"] = fi.state.value
-        except (RuntimeError, OSError, TimeoutError) as exc:
+                with contextlib.suppress(FlightError):
+                    client.land()
+                summary.update(client.stats)
+                summary["final_state"] = None if client.state is None else client.state.state
+        except (ChildError, RuntimeError, OSError, TimeoutError) as exc:
             summary["reason"] = str(exc)
             log.error("rhtl fly: %s", exc)
     return summary

@@ -265,3 +265,20 @@ class OnboardClient:
         for sub in self._subs:
             with contextlib.suppress(Exception):
                 sub.undeclare()
+
+
+def start_onboard_child(sup: Any, argv: list[str], timeout_s: float) -> Callable[[], None]:
+    """Start ``rhtl onboard ARGV`` under the supervisor (:class:`rhtl.processes.ProcessSupervisor`),
+    wait for its ready line, and return the ``check_alive`` for :class:`OnboardClient`: it
+    raises :class:`rhtl.processes.ChildError` once the child has exited."""
+    from rhtl.processes import ChildError, rhtl_argv
+
+    child = sup.start("onboard", rhtl_argv("onboard", *argv))
+    child.wait_for_json_event("ready", timeout_s=timeout_s)
+
+    def check_alive() -> None:
+        status = child.poll()
+        if status is not None:
+            raise ChildError(f"rhtl onboard exited with status {status}" + child.stderr_suffix())
+
+    return check_alive

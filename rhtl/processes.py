@@ -196,13 +196,13 @@ class ChildProcess:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise ChildError(
-                        f"{self.name} not ready after {timeout_s:.0f} s" + self._tail_suffix()
+                        f"{self.name} not ready after {timeout_s:.0f} s" + self.stderr_suffix()
                     )
                 self._cond.wait(min(left, 0.2))
         self._readers[1].join(timeout=1.0)  # let the stderr reader catch the last words
         raise ChildError(
             f"{self.name} exited with status {self.proc.returncode} before it was ready"
-            + self._tail_suffix()
+            + self.stderr_suffix()
         )
 
     def wait_for_json_event(self, event: str, timeout_s: float) -> dict[str, Any]:
@@ -213,7 +213,7 @@ class ChildProcess:
 
         return json.loads(self.wait_for_line(is_event, timeout_s))
 
-    def _tail_suffix(self) -> str:
+    def stderr_suffix(self) -> str:
         tail = self.stderr_tail(5)
         return f"; its last stderr lines:\n{tail}" if tail else ""
 
@@ -274,7 +274,7 @@ class ProcessSupervisor:
             status = c.poll()
             if status is not None:
                 raise ChildError(
-                    f"{c.name} exited unexpectedly with status {status}" + c._tail_suffix()
+                    f"{c.name} exited unexpectedly with status {status}" + c.stderr_suffix()
                 )
 
     def close(self, grace_s: float = 5.0) -> dict[str, int | None]:
