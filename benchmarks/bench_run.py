@@ -37,7 +37,9 @@ def paper_trajectory_sim_s(summary: dict) -> float | None:
     return None
 
 
-def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dict:
+def run_once(
+    mission: Path, speed: str, duration_s: float, run_dir: Path, extra: tuple[str, ...] = ()
+) -> dict:
     wall0 = time.monotonic()
     proc = subprocess.run(
         [
@@ -55,6 +57,7 @@ def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dic
             "--quiet",
             "--seed",
             "1",
+            *extra,
         ],
         capture_output=True,
         text=True,
@@ -79,6 +82,8 @@ def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dic
         "sim_s": summary["sim_s"],
         "paper_trajectory_sim_s": paper_trajectory_sim_s(summary),
         "planner_ms": summary["planner_ms"],
+        "planner_cpu_ms": summary.get("planner_cpu_ms"),
+        "flight": summary.get("flight"),
         "decisions": summary.get("decisions"),
         "served": len(summary["served"]),
         "static_word": "".join(w[0].upper() for w in summary["static_word"]),

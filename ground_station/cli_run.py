@@ -52,6 +52,7 @@ from ground_station.run_summary import (
     avoid_timeline_from_floor,
     avoid_timeline_from_mission,
     build_summary,
+    percentiles_ms,
 )
 from rhtl.mission import (
     Mission,
@@ -338,6 +339,7 @@ def _summarise(
             "flight_s": None if result.t_end_s is None else round(result.t_end_s - t0, 3),
             "truth": "sitl floor" if floor else "mission file",
             "flight": _flight_timing(flight),
+            "planner_cpu_ms": percentiles_ms(result.planner_cpu_ms),
         },
     )
 

@@ -244,7 +244,8 @@ class RunResult:
     served: list[Served] = field(default_factory=list)
     deferred: list[Deferral] = field(default_factory=list)
     visited: list[Visit] = field(default_factory=list)
-    planner_ms: list[float] = field(default_factory=list)
+    planner_ms: list[float] = field(default_factory=list)  # wall time of each decision
+    planner_cpu_ms: list[float] = field(default_factory=list)  # its thread's CPU time
     decisions: list[dict[str, Any]] = field(default_factory=list)
     t_takeoff_s: float | None = None
     t_end_s: float | None = None
@@ -349,10 +350,11 @@ class MissionRunner:
                 return
             used_obs_t = obs.t_s
             sensed = sensed_window(self.mission, cell, obs)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             decision = self.controller.decide(cell, sensed)
             plan_ms = (time.perf_counter() - t0) * 1e3
             res.planner_ms.append(plan_ms)
+            res.planner_cpu_ms.append((time.thread_time() - c0) * 1e3)
             now = self.clock.now_s()
             doc = {
                 "step": step,

@@ -4,7 +4,7 @@ Design decisions:
 
 * With ``--sitl`` the bundled SITL and the vision process run as child processes
   (:mod:`rhtl.processes`) on free loopback ports chosen here. The SITL starts with the
-  lab's parameter set (``onboard/params/px4_mocap.params``: a vehicle a lab has
+  lab's parameter set for the mission's altitude (:func:`sitl_params`: a vehicle a lab has
   configured), and sends nothing to a ground station unless ``--gcs URL`` asks for it.
   Zenoh peers do not
   route for each other, so every pair gets a direct link: the SITL listens, this process
@@ -112,18 +112,29 @@ def open_ground_session(
     return zenoh.open(conf)
 
 
+def sitl_params(mission_path: Path, run_dir: Path) -> Path:
+    """The SITL's parameter set: the lab's (:mod:`onboard.param_sets`) for this mission's
+    altitude, as ``rhtl preflight --fix --mission`` leaves a real vehicle, so the onboard
+    process's preflight check passes for any mission altitude."""
+    from onboard.param_sets import LabContext, Px4Dialect, render
+    from rhtl.mission import load_mission
+
+    altitude_m = load_mission(mission_path).vehicle.altitude_m
+    path = run_dir / "sitl_px4.params"
+    path.write_text(render(Px4Dialect(), LabContext(altitude_m=altitude_m)), encoding="utf-8")
+    return path
+
+
 def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> Stack:
     """Start the SITL (or the bridge), open the session, follow the clock, start vision."""
     ready: dict[str, Any] | None = None
     if args.sitl:
         zport, mport = free_tcp_port(), free_udp_port()
         endpoint = f"tcp/127.0.0.1:{zport}"
-        from onboard.param_sets import param_file
-
         argv = [
             str(mission_path),
             "--params",
-            str(param_file("px4")),
+            str(sitl_params(mission_path, args.record)),
             "--gcs",
             args.gcs or "none",
             "--mavlink",
