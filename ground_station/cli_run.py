@@ -18,7 +18,7 @@ Design decisions:
 * Progress goes to stderr, one line a decision; stdout gets the summary JSON at the end.
 * Keeping time at ``--speed 5`` on a small machine: zenoh downsamples camera frames and
   clock ticks on ingress (:func:`~ground_station.run_stack.open_ground_session`), the clock extrapolates between ticks
-  (:mod:`ground_station.sim_clock`), the SITL's pacer slows down instead of bursting
+  (:func:`rhtl.clock_source.follow_sim_clock`), the SITL's pacer slows down instead of bursting
   (its ``--max-lag-ms``), the GIL switch interval is 0.5 ms, this process and
   the SITL run at nice -5 when allowed and the vision process 10 below them. The failsafe
   limits are the flight interface's, in simulated seconds, except link loss: three missed
@@ -174,6 +174,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 stack.pose_source.add_listener(recorder.write_pose)
                 wait_inputs(sup, poses, observations, args.startup_timeout_s, need_vision=True)
                 flight = make_flight(args.mission_path, stack, args, run_dir, sup)
+                (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
                 recorder.write_json(RUN_TOPIC, {"event": "take_off", "t_s": stack.clock.now_s()})
                 runner = MissionRunner(
                     mission,

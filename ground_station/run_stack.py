@@ -47,10 +47,11 @@ from rhtl.processes import (
     free_udp_port,
     rhtl_argv,
 )
+from rhtl.zenoh_config import loopback_locator
 
 log = logging.getLogger(__name__)
 
-CLOCK_MAX_WALL_HZ = 200.0  # the clock extrapolates between ticks (ground_station.sim_clock)
+CLOCK_MAX_WALL_HZ = 200.0  # the clock extrapolates between ticks (rhtl.clock)
 VISION_NICE = 10  # relative to this process
 LINK_LOST_S = 3.0
 
@@ -130,7 +131,7 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
     ready: dict[str, Any] | None = None
     if args.sitl:
         zport, mport = free_tcp_port(), free_udp_port()
-        endpoint = f"tcp/127.0.0.1:{zport}"
+        endpoint = loopback_locator(zport)
         argv = [
             str(mission_path),
             "--params",
@@ -156,7 +157,7 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
         autopilot_url = f"udpin://127.0.0.1:{mport}"
         # zenoh peers do not route for each other: every pair needs a direct link, so we
         # listen too and the vision process connects to both of us
-        own = f"tcp/127.0.0.1:{free_tcp_port()}"
+        own = loopback_locator(free_tcp_port())
         session = open_ground_session(
             listen=[own],
             connect=[endpoint],
@@ -179,8 +180,8 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
         )
         vision_connect = [endpoint, *args.zenoh_connect]
         onboard_connect = [endpoint, *args.zenoh_connect]
-        onboard_listen = f"tcp/127.0.0.1:{free_tcp_port()}" if args.onboard == "child" else None
-    vision_listen = f"tcp/127.0.0.1:{free_tcp_port()}"
+        onboard_listen = loopback_locator(free_tcp_port()) if args.onboard == "child" else None
+    vision_listen = loopback_locator(free_tcp_port())
     # real-flight sensor children (mocap bridge, camera) reach us, the vision process and the
     # remote peers directly: zenoh peers do not route for each other
     sensor_connect = (

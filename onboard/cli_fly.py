@@ -214,15 +214,15 @@ def fly(
         free_udp_port,
         rhtl_argv,
     )
-    from rhtl.zenoh_config import open_session
+    from rhtl.zenoh_config import loopback_locator, open_session
 
     summary: dict[str, Any] = {"status": "failed", "cells_reached": [], "failsafes": []}
     with contextlib.ExitStack() as stack:
         sup = stack.enter_context(ProcessSupervisor())
         try:
-            own = f"tcp/127.0.0.1:{free_tcp_port()}"
+            own = loopback_locator(free_tcp_port())
             if args.sitl:
-                mav_port, zenoh = free_udp_port(), f"tcp/127.0.0.1:{free_tcp_port()}"
+                mav_port, zenoh = free_udp_port(), loopback_locator(free_tcp_port())
                 sitl = sup.start(
                     "sitl", rhtl_argv("sitl", *_sitl_argv(mission_path, args, mav_port, zenoh))
                 )

@@ -65,9 +65,35 @@ SECURITY_ROLES: dict[str, str] = {
 }
 
 
+def take_security_option(argv: list[str]) -> list[str]:
+    """``--security DIR`` (or ``--security=DIR``), which every command with a security role
+    takes, defined once here: it sets ``RHTL_SECURITY`` for the command and its children and
+    is removed from the command's own arguments. Raises :class:`SecurityError` without DIR."""
+    from rhtl.security import SecurityError
+    from rhtl.security.environment import SECURITY_ENV
+
+    out: list[str] = []
+    it = iter(argv)
+    for a in it:
+        if a == "--":
+            out += [a, *it]
+            break
+        if a == "--security" or a.startswith("--security="):
+            value = a.partition("=")[2] if "=" in a else next(it, "")
+            if not value or value.startswith("-"):
+                raise SecurityError("--security: expected the lab's security directory")
+            os.environ[SECURITY_ENV] = value
+            continue
+        out.append(a)
+    return out
+
+
 def _usage() -> str:
     lines = [
         "usage: rhtl COMMAND [options]   (rhtl COMMAND --help for a command's options)",
+        "",
+        "Every command that speaks zenoh takes --security DIR (or RHTL_SECURITY=DIR): the",
+        "lab's material from `rhtl security init`; it refuses to start without valid material.",
         "",
         "commands:",
     ]
@@ -103,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         from rhtl.security.environment import SECURITY_ENV, adopt_role
 
         try:
+            rest = take_security_option(rest)
             adopt_role(SECURITY_ROLES[name])
         except SecurityError as exc:  # refuse to start: one line naming the file
             print(f"rhtl {name}: {SECURITY_ENV}: {exc}", file=sys.stderr)

@@ -32,3 +32,12 @@ def sitl(request: pytest.FixtureRequest) -> Iterator[Any]:
     mission = kwargs.pop("mission", DEFAULT_SITL_MISSION)
     with start_sitl(mission, **kwargs) as handle:
         yield handle
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """A test that uses the ``sitl`` fixture starts the SITL: it is ``slow`` (the fast lane,
+    ``pytest -m "not slow"``, leaves it out). Tests that start it themselves carry the mark
+    in their module."""
+    for item in items:
+        if "sitl" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)

@@ -60,6 +60,7 @@ def test_at_step_trigger_is_refused(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1 and "at_step" in r.stderr
 
 
+@pytest.mark.slow
 def test_duration_run_prints_one_ready_line_and_exits_0():
     port = free_tcp_port()
     r = _run(
@@ -84,6 +85,7 @@ def test_duration_run_prints_one_ready_line_and_exits_0():
     assert ready["zenoh"] == f"tcp/127.0.0.1:{port}" and ready["gcs"] is None
 
 
+@pytest.mark.slow
 def test_sigterm_stops_cleanly():
     with start_sitl(PAPER_MISSION, speed=1.0, gcs=True) as h:
         assert h.ready["gcs"] == f"udpout:127.0.0.1:{h.gcs_port}"

@@ -243,7 +243,13 @@ def test_mavlink_fault_injection(sitl, client):
     assert 0.25 <= client.sim_time_s - t_send <= 0.45
     # total loss from the vehicle, set at run time through the control API: telemetry stops
     sitl.set_faults(mavlink_out_loss=1.0, mavlink_in_latency_s=0.0)
-    time.sleep(0.2)  # let what was already on the wire arrive
+    # what was already on the wire has arrived once the SITL has dropped a few messages
+    # after it (loopback UDP keeps order; the client's reader is far faster than 50 Hz)
+    client.wait(
+        lambda: sitl.control({"op": "stats"})["faults"]["mavlink_out_dropped"] >= 5,
+        3.0,
+        "the SITL to drop its telemetry",
+    )
     last = client.latest["ATTITUDE"].time_boot_ms / 1000.0
     deadline = time.monotonic() + 1.0 * WALL + 0.5
     while time.monotonic() < deadline:
@@ -254,6 +260,7 @@ def test_mavlink_fault_injection(sitl, client):
     client.wait_sim_time(last + 1.0, 3.0)  # telemetry resumes
 
 
+@pytest.mark.slow
 def test_udpin_link_and_gcs_link():
     """``--mavlink udpin:`` (the SITL binds, the client sends first) and a second GCS link
     that also gets telemetry and is obeyed."""
