@@ -121,7 +121,7 @@ def sitl_params(mission_path: Path, run_dir: Path) -> Path:
     from rhtl.mission import load_mission
 
     altitude_m = load_mission(mission_path).vehicle.altitude_m
-    path = run_dir / "sitl_px4.params"
+    path = run_dir / "px4_mocap.params"  # the lab set, rendered for this mission
     path.write_text(render(Px4Dialect(), LabContext(altitude_m=altitude_m)), encoding="utf-8")
     return path
 

@@ -13,7 +13,8 @@ monitor, the ``.tlog``. The planner (``rhtl run``, ``rhtl fly``) drives it over 
   ``--skip-preflight`` (pymavlink backend only).
 * It prints one JSON line ``{"event": "ready", ...}`` on stdout once the autopilot link,
   the clock and motion capture are up (what :mod:`rhtl.processes` waits for), then serves
-  until SIGINT/SIGTERM; if the vehicle is airborne then, it lands first.
+  one flight: it exits 0 a few seconds after the vehicle is on the ground again, or on
+  SIGINT/SIGTERM (landing first if airborne).
 
 Exit status: 0 after a clean stop, 1 when a part failed to come up, 2 bad input (one line).
 """
@@ -36,6 +37,8 @@ from rhtl.cli_options import add_vehicle_option, add_zenoh_options, positive_sec
 from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
 
 log = logging.getLogger(__name__)
+
+LINGER_S = 3.0  # mission seconds of final state after the flight, for the planner to read
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -213,8 +216,12 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
                           "identity": str(identity), "vehicle": args.vehicle}), flush=True)  # fmt: skip
         try:
             with terminate_on_sigterm():
-                while True:
-                    clock.sleep(0.5)
+                over_since: float | None = None
+                while over_since is None or clock.now_s() - over_since < LINGER_S:
+                    clock.sleep(0.2)
+                    if over_since is None and server.flight_over:
+                        over_since = clock.now_s()
+                log.info("the flight is over")
         except KeyboardInterrupt:
             log.info("stopping")
         except Exception as exc:  # the clock stalled or closed: land and stop

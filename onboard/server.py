@@ -21,6 +21,10 @@ Design decisions:
   airborne: the move under way is given up and the vehicle holds the cell it is in
   (:meth:`FlightInterface.hold_current_cell`). For ``planner_timeout_s`` (8 s): it lands.
   Both in mission-clock seconds, like every other failsafe limit.
+* **One flight per process.** Once the vehicle is on the ground after a take-off was
+  commanded (:attr:`OnboardServer.flight_over`) ``rhtl onboard`` keeps publishing its final
+  state for a moment, then exits 0; a companion computer restarts it for the next flight
+  (a fresh flight interface, a fresh planner owner).
 * **Threads whose death is noticed.** The worker and the state thread catch everything at
   their top: an unexpected error is logged, becomes the abort reason, and lands.
 """
@@ -216,6 +220,14 @@ class OnboardServer:
         elif silent >= self.hold_after_s and not self._held:
             self._held = True
             self.fi.hold_current_cell(f"planner silent for {silent:.1f} s")
+
+    @property
+    def flight_over(self) -> bool:
+        """A take-off was commanded and the vehicle is on the ground again (landed, or
+        refused before it left): this process has served its one flight."""
+        return self.acked_seq > 0 and self.fi.state in (State.LANDED, State.DISARMED) and (
+            self._landing is not None or self.aborted is not None
+        )
 
     def state(self, with_stats: bool = False) -> OnboardState:
         st = self.fi.state

@@ -230,9 +230,47 @@ def test_real_autopilot_wiring_against_the_sitl(sitl, tmp_path: Path) -> None:
     assert summary["status"] == "ok" and summary["violations"] == []
     assert summary["served"][0]["request"] == "photo"
     assert len(summary["visited"]) >= 3
-    assert [c["name"] for c in json.loads((run_dir / "processes.json").read_text())] == ["vision"]
-    assert _children_gone(run_dir, names=("vision",)) == []
+    # no SITL child: the vision process and the flight interface (issue 12: its own process)
+    names = [c["name"] for c in json.loads((run_dir / "processes.json").read_text())]
+    assert names == ["vision", "onboard"]
+    assert _children_gone(run_dir, names=("vision", "onboard")) == []
     rec = read_recording(run_dir)
     assert rec.metadata["run"]["mode"] == "autopilot"
     # poses re-stamped on the wall-clock mission time, close to when they were recorded
     assert abs(rec.poses[-1].t_s - summary["sim_s"]) < 5.0
+
+
+@pytest.mark.parametrize(
+    "sitl",
+    [{"speed": 1.0, "camera": True, "autopilot": "px4", "extra_args": ["--params", LAB["px4"]]}],
+    indirect=True,
+)
+def test_onboard_remote_drives_a_flight_interface_running_elsewhere(sitl, tmp_path: Path) -> None:
+    """`rhtl onboard` started on its own (as on a companion computer, wall clock, next to
+    the autopilot), `rhtl run --onboard remote` plans for it over zenoh only: no onboard
+    child, the arrivals and the setpoints come from the other process, and that
+    process exits by itself once its one flight is over."""
+    from rhtl.processes import ProcessSupervisor, free_tcp_port, rhtl_argv
+
+    onboard_at = f"tcp/127.0.0.1:{free_tcp_port()}"
+    run_dir = tmp_path / "remote"
+    with ProcessSupervisor(tmp_path / "logs") as sup:
+        onboard = sup.start("onboard", rhtl_argv(
+            "onboard", str(PAPER), "--autopilot", sitl.mavlink_client_url,
+            "--zenoh-connect", sitl.zenoh_endpoint, "--zenoh-listen", onboard_at,
+        ))  # fmt: skip
+        onboard.wait_for_json_event("ready", timeout_s=60)
+        proc = subprocess.run(
+            _rhtl("run", str(PAPER), "--autopilot", sitl.mavlink_client_url, "--mocap", "zenoh",
+                  "--onboard", "remote", "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}",
+                  "--zenoh-connect", sitl.zenoh_endpoint, "--zenoh-connect", onboard_at,
+                  "--duration-s", "10", "--record", str(run_dir), "--no-plot"),
+            capture_output=True, text=True, timeout=180,
+        )  # fmt: skip
+        # it served its one flight and exits by itself once the vehicle is down
+        assert onboard.proc.wait(30) == 0, onboard.stderr_tail()
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "ok" and len(summary["visited"]) >= 3
+    assert summary["flight"]["setpoints_sent"] > 0
+    assert [c["name"] for c in json.loads((run_dir / "processes.json").read_text())] == ["vision"]
