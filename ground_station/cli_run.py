@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from ground_station.cli_replay import planner_fingerprint
-from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
+from ground_station.mission_runner import MissionRunner, ObservationBuffer, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
 from ground_station.run_stack import (
@@ -61,6 +61,7 @@ from rhtl.mission import (
     require_camera,
     require_flight_triggers,
 )
+from rhtl.pose_stream import PoseStream
 from rhtl.processes import ProcessSupervisor, terminate_on_sigterm
 
 log = logging.getLogger(__name__)
@@ -130,7 +131,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     wall0 = time.monotonic()
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     result = RunResult()
-    poses = PoseTracker(mission.grid)  # replaced once the clock exists
+    poses = PoseStream(keep=1)  # replaced once the clock exists
     recorder: RunRecorder | None = None
     stack: Stack | None = None
     flight: Any = None
@@ -142,7 +143,9 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
         with terminate_on_sigterm():
             try:
                 stack = start_stack(args, args.mission_path, sup)
-                poses = PoseTracker(mission.grid, restamp_clock=None if args.sitl else stack.clock)
+                poses = PoseStream(
+                    stack.clock, keep=200_000, restamp_clock=None if args.sitl else stack.clock
+                )
                 observations = ObservationBuffer(restamp_clock=None if args.sitl else stack.clock)
                 (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
                 recorder = RunRecorder(run_dir / RECORDING_NAME, stack.clock)
@@ -303,7 +306,7 @@ def _summarise(
     args: RunArgs,
     mission: Mission,
     result: RunResult,
-    poses: PoseTracker,
+    poses: PoseStream,
     floor: list[Any],
     flight: Any,
     wall0: float,
@@ -345,7 +348,7 @@ def _summarise(
     )
 
 
-def _plot(mission: Mission, result: RunResult, poses: PoseTracker, run_dir: Path) -> None:
+def _plot(mission: Mission, result: RunResult, poses: PoseStream, run_dir: Path) -> None:
     from ground_station.cli_replay import draw_trajectory, sensed_requests
 
     try:

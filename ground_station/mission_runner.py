@@ -2,8 +2,8 @@
 
 Design decisions:
 
-* The runner is given its parts — the controller, the flight interface, the pose tracker
-  (motion capture), the observation buffer (vision) and the clock — and owns none of the
+* The runner is given its parts — the controller, the flight interface, the pose stream
+  (motion capture, :class:`rhtl.pose_stream.PoseStream`), the observation buffer (vision) and the clock — and owns none of the
   plumbing, so tests drive it with fakes and ``rhtl run`` with the real processes.
 * At every cell: the cell is the one motion capture puts the vehicle in once the flight
   interface reports arrival; the planner senses the **latest vision observation exposed at or
@@ -44,9 +44,10 @@ from ground_station.planner.controller import Decision
 from ground_station.run_summary import Deferral, Served, Visit
 from rhtl.clock import Clock
 from rhtl.flight import Flight, FlightAborted, FlightError, OnboardLost
-from rhtl.grid import Cell, Grid
+from rhtl.grid import Cell
 from rhtl.messages import MessageError, MocapPose, Observation
 from rhtl.mission import Mission
+from rhtl.pose_stream import PoseStream
 
 log = logging.getLogger(__name__)
 
@@ -113,65 +114,6 @@ def decision_to_json(d: Decision) -> dict[str, Any]:
 
 class Controller(Protocol):
     def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Decision: ...
-
-
-class PoseTracker:
-    """The motion-capture track, the latest pose, and listeners; feed with :meth:`on_pose`
-    (or :meth:`on_sample` from a zenoh subscriber). It is also the flight interface's pose
-    source (``latest``, ``latest_with_wall_time``, ``add_listener``).
-
-    ``restamp_clock``: on a real flight the Optitrack bridge stamps poses with its own wall
-    clock, whose origin is not ours; the tracker then re-stamps every pose with the mission
-    clock at arrival, so staleness (``now - t_s``) and the recording share one time base."""
-
-    def __init__(self, grid: Grid, keep: int = 200_000, restamp_clock: Clock | None = None) -> None:
-        self.grid = grid
-        self.track: deque[MocapPose] = deque(maxlen=keep)
-        self.restamp_clock = restamp_clock
-        self._cond = threading.Condition()
-        self._wall_s = 0.0
-        self._listeners: list[Callable[[MocapPose], None]] = []
-
-    def add_listener(self, fn: Callable[[MocapPose], None]) -> None:
-        self._listeners.append(fn)
-
-    def on_pose(self, pose: MocapPose) -> None:
-        if self.restamp_clock is not None:
-            pose = MocapPose(
-                self.restamp_clock.now_s(), pose.pos_enu_m, pose.quat_enu_flu_wxyz, pose.seq
-            )
-        with self._cond:
-            self.track.append(pose)
-            self._wall_s = time.monotonic()
-            self._cond.notify_all()
-        for fn in self._listeners:
-            fn(pose)
-
-    def on_sample(self, sample: Any) -> None:
-        try:
-            pose = MocapPose.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.debug("bad pose: %s", exc)
-            return
-        self.on_pose(pose)
-
-    def latest(self) -> MocapPose | None:
-        with self._cond:
-            return self.track[-1] if self.track else None
-
-    def latest_with_wall_time(self) -> tuple[MocapPose | None, float]:
-        """The latest pose and the ``time.monotonic()`` at which it arrived."""
-        with self._cond:
-            return (self.track[-1] if self.track else None), self._wall_s
-
-    def wait_first(self, timeout_wall_s: float) -> MocapPose | None:
-        with self._cond:
-            self._cond.wait_for(lambda: bool(self.track), timeout_wall_s)
-            return self.track[-1] if self.track else None
-
-    def cell(self) -> Cell | None:
-        p = self.latest()
-        return None if p is None else self.grid.cell_at_enu_m(p.pos_enu_m[0], p.pos_enu_m[1])
 
 
 class ObservationBuffer:
@@ -259,7 +201,7 @@ class MissionRunner:
         mission: Mission,
         controller: Controller,
         flight: Flight,
-        poses: PoseTracker,
+        poses: PoseStream,
         observations: ObservationBuffer,
         clock: Clock,
         *,

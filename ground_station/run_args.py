@@ -217,9 +217,12 @@ def parse_args(argv: list[str]) -> RunArgs:
             raise UsageError("--speed is for the SITL; a real flight runs in real time")
     from rhtl.zenoh_config import ZenohEndpointError, make_config
 
-    try:  # with --sitl the locators are chosen here (and follow the security setting)
-        if not sitl:
-            make_config(listen=[ns.zenoh_listen], connect=list(ns.zenoh_connect))
+    try:  # with --sitl only the syntax: the locators are chosen here (and follow security)
+        make_config(
+            listen=[ns.zenoh_listen],
+            connect=list(ns.zenoh_connect),
+            **({"security": None} if sitl else {}),
+        )
     except ZenohEndpointError as exc:
         raise UsageError(str(exc)) from None
     camera: tuple[str, ...] = ()

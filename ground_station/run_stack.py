@@ -33,13 +33,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground_station.mission_runner import ObservationBuffer, PoseTracker
+from ground_station.mission_runner import ObservationBuffer
 from ground_station.run_args import RunArgs
 from rhtl import keys
 from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
 from rhtl.messages import MessageError
 from rhtl.onboard_client import OnboardClient, start_onboard_child
+from rhtl.pose_stream import PoseStream
 from rhtl.processes import (
     ChildError,
     ProcessSupervisor,
@@ -78,7 +79,7 @@ class Stack:
     zenoh_endpoint: str
     sitl_ready: dict[str, Any] | None
     subscribers: list[Any]
-    pose_source: Any = None  # the PoseTracker: the runner's and the recorder's poses
+    pose_source: Any = None  # the PoseStream: the runner's and the recorder's poses
     closers: list[Any] = field(default_factory=list)
     onboard_connect: list[str] = field(default_factory=list)  # what `rhtl onboard` connects to
     onboard_listen: str | None = None  # where it listens (real flights: the sensors reach it)
@@ -282,7 +283,7 @@ def make_flight(
 
 def wait_inputs(
     sup: ProcessSupervisor,
-    poses: PoseTracker,
+    poses: PoseStream,
     observations: ObservationBuffer,
     timeout_s: float,
     need_vision: bool,
@@ -307,7 +308,7 @@ def wait_inputs(
 
 
 def subscribe_inputs(
-    stack: Stack, poses: PoseTracker, observations: ObservationBuffer, floor: list[Any]
+    stack: Stack, poses: PoseStream, observations: ObservationBuffer, floor: list[Any]
 ) -> None:
     from rhtl.messages import FloorTruth
 

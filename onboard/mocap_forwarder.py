@@ -1,8 +1,8 @@
 """Motion capture in from zenoh, velocity estimated, forwarded to the autopilot.
 
-* :class:`MocapSubscriber` subscribes to :func:`rhtl.keys.mocap_pose` on a session passed
-  in, keeps the latest :class:`rhtl.messages.MocapPose` (``latest()``, the pose-source
-  interface the flight interface uses) and the clock and wall times it arrived
+* :class:`MocapSubscriber` is the one pose source (:class:`rhtl.pose_stream.PoseStream`)
+  subscribed to :func:`rhtl.keys.mocap_pose` on a session passed in: the latest
+  :class:`rhtl.messages.MocapPose` (``latest()``) and the clock and wall times it arrived
   (``latest_sample()``: staleness and latency figures).
 * :class:`VelocityEstimator` (pure) fits a straight line to the poses of the last
   ``window_s`` seconds of capture time: a least-squares slope is the velocity, far less
@@ -23,9 +23,7 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from collections import deque
-from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -34,7 +32,8 @@ from onboard.backend import FlightBackend, VisionPose
 from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled
 from rhtl.frames import enu_to_ned, quat_enu_flu_to_ned_frd
-from rhtl.messages import MessageError, MocapPose
+from rhtl.messages import MocapPose
+from rhtl.pose_stream import PoseStream
 
 log = logging.getLogger(__name__)
 
@@ -69,58 +68,13 @@ class VelocityEstimator:
         return (tc @ (p - p.mean(axis=0))) / denom
 
 
-class MocapSubscriber:
-    """Latest motion-capture pose from zenoh; ``latest()`` is the pose-source interface."""
+class MocapSubscriber(PoseStream):
+    """The pose stream (:class:`rhtl.pose_stream.PoseStream`) subscribed to ``vehicle``'s
+    motion capture on ``session``, on ``clock``."""
 
     def __init__(self, session: Any, clock: Clock, vehicle: str = keys.DEFAULT_VEHICLE) -> None:
-        self.clock = clock
-        self._lock = threading.Condition()
-        self._latest: MocapPose | None = None
-        self._received_wall_s = 0.0
-        self._received_clock_s = 0.0
-        self.count = 0
-        self._listeners: list[Callable[[MocapPose], None]] = []
-        self._sub = session.declare_subscriber(keys.mocap_pose(vehicle), self._on_sample)
-
-    def _on_sample(self, sample: Any) -> None:
-        try:
-            pose = MocapPose.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.debug("bad mocap pose: %s", exc)
-            return
-        now_s = self.clock.now_s()
-        with self._lock:
-            self._latest = pose
-            self._received_wall_s = time.monotonic()
-            self._received_clock_s = now_s
-            self.count += 1
-            self._lock.notify_all()
-        for fn in self._listeners:
-            fn(pose)
-
-    def add_listener(self, fn: Callable[[MocapPose], None]) -> None:
-        self._listeners.append(fn)
-
-    def latest(self) -> MocapPose | None:
-        with self._lock:
-            return self._latest
-
-    def latest_sample(self) -> tuple[MocapPose | None, float, float]:
-        """The latest pose, the clock time and the ``time.monotonic()`` at which it arrived.
-
-        Staleness is measured from the arrival clock time: if this process is starved of
-        CPU its view of the clock stalls with its poses, so only a real gap in the motion
-        capture (ticks arriving, poses not) counts as stale."""
-        with self._lock:
-            return self._latest, self._received_clock_s, self._received_wall_s
-
-    def wait_first(self, timeout_wall_s: float) -> MocapPose | None:
-        with self._lock:
-            self._lock.wait_for(lambda: self._latest is not None, timeout_wall_s)
-            return self._latest
-
-    def close(self) -> None:
-        self._sub.undeclare()
+        super().__init__(clock)
+        self.subscribe(session, vehicle)
 
 
 def vision_pose_from_mocap(pose: MocapPose, vel_enu_mps: np.ndarray | None) -> VisionPose:

@@ -225,8 +225,10 @@ class OnboardServer:
     def flight_over(self) -> bool:
         """A take-off was commanded and the vehicle is on the ground again (landed, or
         refused before it left): this process has served its one flight."""
-        return self.acked_seq > 0 and self.fi.state in (State.LANDED, State.DISARMED) and (
-            self._landing is not None or self.aborted is not None
+        return (
+            self.acked_seq > 0
+            and self.fi.state in (State.LANDED, State.DISARMED)
+            and (self._landing is not None or self.aborted is not None)
         )
 
     def state(self, with_stats: bool = False) -> OnboardState:

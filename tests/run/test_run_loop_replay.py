@@ -13,7 +13,6 @@ from ground_station import cli_replay
 from ground_station.mission_runner import (
     MissionRunner,
     ObservationBuffer,
-    PoseTracker,
     select_observation,
     sensed_window,
 )
@@ -22,6 +21,7 @@ from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RunReco
 from rhtl.clock import ManualClock
 from rhtl.messages import CellObservation, MocapPose, Observation
 from rhtl.mission import parse_mission
+from rhtl.pose_stream import PoseStream
 
 MISSION = """
 name = "corridor"
@@ -151,7 +151,7 @@ def _fly(tmp_path: Path, mission, duration_s: float = 25.0):
     recorder = RunRecorder(tmp_path / RECORDING_NAME, clock)
     recorder.attach(MISSION_ATTACHMENT, MISSION.encode())
     recorder.add_metadata("run", {"heuristic": "adaptive"})
-    poses, obs = PoseTracker(mission.grid), ObservationBuffer()
+    poses, obs = PoseStream(keep=200_000), ObservationBuffer()
     world = FakeWorld(mission, clock, poses, obs, recorder)
     runner = MissionRunner(
         mission,
