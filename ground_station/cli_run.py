@@ -154,7 +154,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     "run",
                     {
                         "heuristic": args.heuristic,
-                        "speed": args.speed,
+                        "speed": str(args.speed),
                         "duration_s": str(args.duration_s),
                         "mode": "sitl" if args.sitl else "autopilot",
                         "mission": mission.name,
@@ -337,7 +337,7 @@ def _summarise(
         deferred=result.deferred,
         extra={
             "heuristic": args.heuristic,
-            "speed": args.speed,
+            "speed": str(args.speed),
             "decisions": len(result.decisions),
             "t_takeoff_s": None if result.t_takeoff_s is None else round(result.t_takeoff_s, 3),
             "flight_s": None if result.t_end_s is None else round(result.t_end_s - t0, 3),

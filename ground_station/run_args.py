@@ -14,6 +14,8 @@ import datetime as _dt
 from dataclasses import dataclass
 from pathlib import Path
 
+from rhtl.cli_options import Speed, parse_speed, positive_seconds
+
 CAMERA_RATE_HZ = (
     30.0  # the SITL's default; a real camera at another rate only changes the recorded rate
 )
@@ -21,34 +23,6 @@ CAMERA_RATE_HZ = (
 
 class UsageError(ValueError):
     """A bad command line; ``str()`` is the one-line message."""
-
-
-def _speed(text: str) -> str:
-    if text == "max":
-        return text
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a positive real-time factor or 'max', got {text!r}"
-        ) from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(
-            f"expected a positive real-time factor or 'max', got {text!r}"
-        )
-    return text
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a positive number of seconds, got {text!r}"
-        ) from None
-    if not v > 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,14 +44,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--duration-s",
-        type=_positive,
+        type=positive_seconds,
         default=150.0,
         help="mission time before landing (default 150)",
     )
     ap.add_argument(
         "--speed",
-        type=_speed,
-        default="1",
+        type=parse_speed,
+        default=Speed(1.0),
         help="SITL real-time factor (default 1; 'max' as fast as possible)",
     )
     ap.add_argument(
@@ -128,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--camera-rate",
-        type=_positive,
+        type=positive_seconds,
         default=CAMERA_RATE_HZ,
         metavar="HZ",
         help=f"SITL camera frames per simulated second (default {CAMERA_RATE_HZ:g})",
@@ -141,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--startup-timeout-s",
-        type=_positive,
+        type=positive_seconds,
         default=60.0,
         help="wall seconds each child may take to become ready (default 60)",
     )
@@ -166,7 +140,7 @@ class RunArgs:
     autopilot: str | None
     mocap: str | None
     duration_s: float
-    speed: str
+    speed: Speed
     record: Path
     heuristic: str
     seed: int | None
@@ -213,7 +187,7 @@ def parse_args(argv: list[str]) -> RunArgs:
             parse_link_url(ns.autopilot)
         except LinkUrlError as exc:
             raise UsageError(str(exc)) from None
-        if ns.speed != "1":
+        if ns.speed != Speed(1.0):
             raise UsageError("--speed is for the SITL; a real flight runs in real time")
     from rhtl.zenoh_config import ZenohEndpointError, make_config
 

@@ -36,6 +36,7 @@ from typing import Any
 from ground_station.mission_runner import ObservationBuffer
 from ground_station.run_args import RunArgs
 from rhtl import keys
+from rhtl.cli_options import Speed
 from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
 from rhtl.messages import MessageError
@@ -88,7 +89,7 @@ class Stack:
 def open_ground_session(
     listen: list[str],
     connect: list[str],
-    speed: str,
+    speed: Speed,
     frame_every: int,
     camera_rate_hz: float = 30.0,
 ) -> Any:
@@ -101,7 +102,7 @@ def open_ground_session(
 
     from rhtl.zenoh_config import make_config
 
-    factor = 20.0 if speed == "max" else float(speed)
+    factor = speed.planning_factor
     frame_hz = camera_rate_hz / max(frame_every, 1) * factor
     conf = make_config(listen=listen, connect=connect)
     rules = [
@@ -144,7 +145,7 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
             "--zenoh-listen",
             endpoint,
             "--speed",
-            args.speed,
+            str(args.speed),
             "--camera-rate",
             f"{args.camera_rate_hz:g}",
         ]
@@ -175,7 +176,7 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
         session = open_ground_session(
             listen=[args.zenoh_listen],
             connect=list(args.zenoh_connect),
-            speed="1",
+            speed=Speed(1.0),
             frame_every=args.frame_every,
             camera_rate_hz=args.camera_rate_hz,
         )

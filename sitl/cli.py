@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 
+from rhtl.cli_options import parse_speed
 from rhtl.mission import MissionError, load_mission, require_flight_triggers
 from rhtl.zenoh_config import make_config, open_session
 from sitl.faults import FaultConfig
@@ -43,17 +44,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _speed(text: str) -> float | None:
-    if text == "max":
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a positive number or 'max', got {text!r}"
-        ) from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number or 'max', got {text!r}")
-    return v
+    """``--speed``: :func:`rhtl.cli_options.parse_speed`; None is ``max``."""
+    return parse_speed(text).factor
 
 
 def _window(text: str) -> tuple[float, float]:

@@ -118,7 +118,7 @@ def test_bad_mission_file(tmp_path: Path, capsys) -> None:
 
 def test_defaults(mission_file: Path) -> None:
     args = cli_run.parse_args([str(mission_file)])
-    assert args.sitl and args.speed == "1" and args.duration_s == 150.0
+    assert args.sitl and str(args.speed) == "1" and args.duration_s == 150.0
     assert args.gcs is None  # the SITL sends nothing to a ground station unless asked
     assert cli_run.parse_args([str(mission_file), "--gcs", "udpout:127.0.0.1:14550"]).gcs
     assert args.record.parent == Path("runs")
