@@ -22,6 +22,7 @@ from collections.abc import Sequence
 
 from mocap.backend import MocapBackend, MocapConnectError
 from rhtl import keys
+from rhtl.cli_options import add_vehicle_option, add_zenoh_options
 from rhtl.mocap_urls import MocapUrl, MocapUrlError, parse_mocap_url, require_extra
 
 log = logging.getLogger(__name__)
@@ -46,19 +47,14 @@ def _parser() -> argparse.ArgumentParser:
         help="natnet://HOST?rigid_body=N, vicon://HOST?object=NAME, qualisys://..., "
         f"optitrack://..., vrpn://..., mock://?object=NAME&pose=... (default {DEFAULT_URL})",
     )
-    p.add_argument("--vehicle", default=keys.DEFAULT_VEHICLE, help="vehicle name in the zenoh key")
+    add_vehicle_option(p)
     p.add_argument(
         "--connect-timeout-s",
         type=float,
         default=10.0,
         help="give up on the system after this many seconds (default 10)",
     )
-    p.add_argument(
-        "--zenoh-listen", action="append", default=[], help="zenoh endpoint to listen on"
-    )
-    p.add_argument(
-        "--zenoh-connect", action="append", default=[], help="zenoh endpoint to connect to"
-    )
+    add_zenoh_options(p)
     return p
 
 

@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rhtl.cli_options import add_vehicle_option
+from rhtl.cli_options import add_vehicle_option, add_zenoh_options
 from rhtl.grid import Cell, Grid
 from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
 from rhtl.zenoh_config import make_config
@@ -93,18 +93,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
     p.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or a passphrase)")
     p.add_argument("--tlog", help="write the MAVLink link to this .tlog (pymavlink backend)")
-    p.add_argument(
-        "--zenoh-connect",
-        action="append",
-        default=[],
-        help="zenoh endpoint to connect to (real flights)",
-    )
-    p.add_argument(
-        "--zenoh-listen",
-        action="append",
-        default=[],
-        help="zenoh endpoint to listen on (real flights)",
-    )
+    add_zenoh_options(p, connect_help="zenoh peer to connect to (real flights)",
+                      listen_help="zenoh locator to listen on (real flights)")  # fmt: skip
     add_vehicle_option(p)
     p.add_argument("--skip-preflight", action="store_true", help="take off without the checks")
     p.add_argument(

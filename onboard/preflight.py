@@ -45,6 +45,7 @@ from onboard.dialect import (
 from onboard.identity import MavIdentity
 from onboard.mavlink_backend import MavlinkBackend
 from onboard.start_sequence import StartSequence
+from rhtl.cli_options import add_vehicle_option
 
 log = logging.getLogger(__name__)
 
@@ -281,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LOCATOR",
         help="forward motion capture from this zenoh peer while checking (repeatable)",
     )
-    p.add_argument("--vehicle", default="quad", help="vehicle name in the zenoh keys")
+    add_vehicle_option(p)
     p.add_argument("--timeout", type=float, default=15.0, help="seconds to wait for the autopilot")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     add_identity_options(p)

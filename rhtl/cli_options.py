@@ -69,15 +69,19 @@ def positive_number(text: str) -> float:
     return v
 
 
-def add_zenoh_options(p: argparse.ArgumentParser) -> None:
+def add_zenoh_options(
+    p: argparse.ArgumentParser, listen_help: str | None = None, connect_help: str | None = None
+) -> None:
+    """``--zenoh-listen`` and ``--zenoh-connect``, repeatable, lists default empty (checked
+    later by :func:`rhtl.zenoh_config.make_config`, which knows the security setting)."""
     g = p.add_argument_group("zenoh")
     g.add_argument(
         "--zenoh-listen", action="append", default=[], metavar="LOCATOR",
-        help="listen on this zenoh locator, e.g. tcp/0.0.0.0:7447 (repeatable)",
+        help=listen_help or "listen on this zenoh locator, e.g. tcp/0.0.0.0:7447 (repeatable)",
     )  # fmt: skip
     g.add_argument(
         "--zenoh-connect", action="append", default=[], metavar="LOCATOR",
-        help="connect to this zenoh peer (repeatable)",
+        help=connect_help or "connect to this zenoh peer (repeatable)",
     )  # fmt: skip
 
 

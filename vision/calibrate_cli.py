@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from rhtl import keys
+from rhtl.cli_options import add_vehicle_option
 from rhtl.colors import hex_rgb
 from rhtl.grid import Cell
 from rhtl.messages import CameraFrame
@@ -274,7 +275,7 @@ def main(argv: list[str]) -> int:
     p.add_argument(
         "--save", type=Path, metavar="DIR", help="live: keep the frames in --frames format"
     )
-    p.add_argument("--vehicle", default=keys.DEFAULT_VEHICLE)
+    add_vehicle_option(p)
     try:
         a = p.parse_args(argv)
         if a.count < 1 or not a.timeout_s > 0:

@@ -51,6 +51,7 @@ import numpy as np
 
 from rhtl import keys
 from rhtl.camera_model import CameraModel
+from rhtl.cli_options import add_vehicle_option, add_zenoh_options
 from rhtl.clock import Clock, EpochClock
 from rhtl.messages import CameraFrame, CameraIntrinsics
 
@@ -257,10 +258,9 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         help="at most this many frames a second (default: as the source delivers them)",
     )
-    p.add_argument("--vehicle", default=keys.DEFAULT_VEHICLE)
+    add_vehicle_option(p)
     p.add_argument("--frames", type=int, help="stop after this many frames")
-    p.add_argument("--zenoh-listen", action="append", default=[])
-    p.add_argument("--zenoh-connect", action="append", default=[])
+    add_zenoh_options(p)
     return p
 
 

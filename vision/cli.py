@@ -26,6 +26,7 @@ import threading
 from pathlib import Path
 
 from rhtl import keys
+from rhtl.cli_options import add_vehicle_option, add_zenoh_options
 from rhtl.messages import CameraIntrinsics
 from rhtl.mission import Mission, MissionError, load_mission, require_camera
 
@@ -133,16 +134,12 @@ def process_main(argv: list[str]) -> int:
         "rhtl vision calibrate M (--frames DIR | --zenoh-connect EP): learn the colours",
     )
     p.add_argument("mission", help="mission TOML (grid, sensing window, colours)")
-    p.add_argument("--zenoh-connect", action="append", default=[], metavar="LOCATOR")
-    p.add_argument(
-        "--zenoh-listen",
-        action="append",
-        default=[],
-        metavar="LOCATOR",
-        help="default tcp/127.0.0.1:0: an ephemeral port, so that peers which only connect "
-        "(to the SITL) learn it by gossip and reach us; two connect-only peers never meet",
+    add_zenoh_options(
+        p,
+        listen_help="default tcp/127.0.0.1:0: an ephemeral port, so that peers which only "
+        "connect (to the SITL) learn it by gossip and reach us; two connect-only peers never meet",
     )
-    p.add_argument("--vehicle", default=keys.DEFAULT_VEHICLE)
+    add_vehicle_option(p)
     p.add_argument("--fusion-frames", type=int, default=3, help="temporal vote window (frames)")
     a = p.parse_args(argv)
     if a.fusion_frames < 1:
