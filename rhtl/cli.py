@@ -56,7 +56,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 # valid material for that role (rhtl.security.environment)
 SECURITY_ROLES: dict[str, str] = {
     "sitl": "sitl",
-    "fly": "onboard",
+    "fly": "ground",  # a planner-side client; its `rhtl onboard` child is "onboard"
     "onboard": "onboard",
     "vision": "vision",
     "run": "ground",

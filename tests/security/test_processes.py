@@ -74,7 +74,8 @@ def lab_copy(lab: Path, tmp_path: Path) -> Path:
     [
         (("vision", PAPER), "vision"),
         (("sitl", PAPER), "sitl"),
-        (("fly", PAPER, "--path", "3,1;3,2", "--sitl"), "onboard"),
+        (("fly", PAPER, "--path", "3,1;3,2", "--sitl"), "ground"),  # a planner-side client
+        (("onboard", PAPER, "--autopilot", "udpin://127.0.0.1:14540"), "onboard"),
         (("run", PAPER, "--sitl"), "ground"),
         (("mocap-bridge", "--server", "10.0.0.9", "--rigid-body", "1"), "mocap"),
         (("camera", "--source", "0", "--intrinsics", "1,1,1,1"), "camera"),
