@@ -29,11 +29,12 @@ from __future__ import annotations
 
 import math
 
+from ground_station.errors import GroundStationError
 from rhtl.grid import Cell
 from rhtl.mission import AfterVisit, AtStep, AtTime, Mission
 
 
-class TimedTriggerError(ValueError):
+class TimedTriggerError(GroundStationError, ValueError):
     """A mission uses ``appear = { at_s = ... }`` and no step duration was given."""
 
 

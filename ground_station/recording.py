@@ -36,6 +36,7 @@ from typing import Any
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
+from ground_station.errors import GroundStationError
 from rhtl import keys
 from rhtl.clock import Clock
 from rhtl.messages import CameraFrame, FloorTruth, MessageError, MocapPose, Observation
@@ -431,7 +432,7 @@ class RunRecorder:
 # ----------------------------------------------------------------------------- reading
 
 
-class RecordingError(ValueError):
+class RecordingError(GroundStationError, ValueError):
     """A recording that cannot be read; ``str()`` is a one-line message."""
 
 

@@ -14,6 +14,7 @@ import datetime as _dt
 from dataclasses import dataclass
 from pathlib import Path
 
+from ground_station.errors import GroundStationError
 from rhtl.cli_options import Speed, parse_speed, positive_seconds
 
 CAMERA_RATE_HZ = (
@@ -21,7 +22,7 @@ CAMERA_RATE_HZ = (
 )
 
 
-class UsageError(ValueError):
+class UsageError(GroundStationError, ValueError):
     """A bad command line; ``str()`` is the one-line message."""
 
 

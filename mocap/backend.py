@@ -13,10 +13,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+from mocap.errors import MocapError
 from rhtl.frames import Quat, Vec3
 
 
-class MocapConnectError(RuntimeError):
+class MocapConnectError(MocapError, RuntimeError):
     """The system cannot be reached or used; ``str()`` says why and what to check."""
 
 

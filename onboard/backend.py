@@ -25,13 +25,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from onboard.errors import OnboardError
 from rhtl.clock import Clock
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-class BackendError(RuntimeError):
+class BackendError(OnboardError, RuntimeError):
     """The autopilot refused a command, or a wait timed out. ``str()`` is one line."""
 
 

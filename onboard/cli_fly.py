@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from onboard.errors import OnboardError
 from rhtl.cli_options import add_vehicle_option, add_zenoh_options
 from rhtl.grid import Cell, Grid
 from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
@@ -34,7 +35,7 @@ from rhtl.zenoh_config import make_config
 log = logging.getLogger(__name__)
 
 
-class BadInput(ValueError):
+class BadInput(OnboardError, ValueError):
     pass
 
 

@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import argparse
 
+from onboard.errors import OnboardError
 from onboard.identity import COMPID_GROUND, DEFAULT_SYSID, IdentityError, MavIdentity
 
 
-class UsageError(ValueError):
+class UsageError(OnboardError, ValueError):
     """A bad command line; ``str()`` is the one-line message."""
 
 

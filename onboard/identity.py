@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from onboard.errors import OnboardError
+
 DEFAULT_SYSID = 254
 COMPID_GROUND = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 COMPID_ONBOARD = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
@@ -35,7 +37,7 @@ TAKEN: dict[tuple[int, int], str] = {
 }
 
 
-class IdentityError(ValueError):
+class IdentityError(OnboardError, ValueError):
     """An identity rhtl must not use (one line, names the option)."""
 
 

@@ -27,6 +27,7 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from onboard.errors import OnboardError
 from onboard.vector_field import Point, Rect
 
 log = logging.getLogger(__name__)
@@ -100,7 +101,7 @@ class Verdict:
     reason: str = ""
 
 
-class IllegalTransition(RuntimeError):
+class IllegalTransition(OnboardError, RuntimeError):
     pass
 
 

@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from rhtl.errors import RhtlError
 from rhtl.frames import R_FLU_FROM_CAM, Vec3, quat_from_euler, quat_to_matrix
 from rhtl.messages import CameraIntrinsics
 from rhtl.mission_fields import FieldReader, short
@@ -61,7 +62,7 @@ from rhtl.mission_fields import FieldReader, short
 DISTORTION_LENGTHS = (0, 4, 5, 8, 12)
 
 
-class CameraModelError(ValueError):
+class CameraModelError(RhtlError, ValueError):
     """A camera model that cannot be used; ``str()`` says which and why."""
 
 

@@ -26,12 +26,14 @@ import threading
 import time
 from typing import Protocol
 
+from rhtl.errors import RhtlError
 
-class ClockClosed(RuntimeError):
+
+class ClockClosed(RhtlError, RuntimeError):
     """The clock was closed while someone waited on it."""
 
 
-class ClockStalled(TimeoutError):
+class ClockStalled(RhtlError, TimeoutError):
     """The followed clock source stopped ticking."""
 
 

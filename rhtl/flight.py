@@ -16,10 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from rhtl.errors import RhtlError
 from rhtl.grid import Cell
 
 
-class FlightError(RuntimeError):
+class FlightError(RhtlError, RuntimeError):
     """Base class of the flight errors."""
 
 

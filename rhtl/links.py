@@ -18,13 +18,15 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from rhtl.errors import RhtlError
+
 EXPECTED = (
     "expected udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT or serial:///dev/DEVICE[:BAUD]"
 )
 DEFAULT_BAUD = 57600
 
 
-class LinkUrlError(ValueError):
+class LinkUrlError(RhtlError, ValueError):
     """An autopilot URL that is not one of the accepted forms."""
 
 

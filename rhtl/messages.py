@@ -21,11 +21,13 @@ from typing import Any
 
 import numpy as np
 
+from rhtl.errors import RhtlError
+
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-class MessageError(ValueError):
+class MessageError(RhtlError, ValueError):
     """Bytes that are not the expected message."""
 
 

@@ -13,6 +13,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
+from rhtl.errors import RhtlError
 from rhtl.grid import Cell, Grid
 
 RGB = tuple[int, int, int]
@@ -22,7 +23,7 @@ RESERVED_NAMES = frozenset(
 )
 
 
-class MissionError(ValueError):
+class MissionError(RhtlError, ValueError):
     """A mission file is not valid. ``str()`` is a one-line message for the user."""
 
     def __init__(self, source: str, key: str, expected: str) -> None:

@@ -39,8 +39,10 @@ import math
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
 
+from rhtl.errors import RhtlError
 
-class MocapUrlError(ValueError):
+
+class MocapUrlError(RhtlError, ValueError):
     """A motion-capture URL that is not valid, or whose extra is not installed."""
 
 

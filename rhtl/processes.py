@@ -32,12 +32,14 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from rhtl.errors import RhtlError
+
 log = logging.getLogger(__name__)
 
 _PR_SET_PDEATHSIG = 1
 
 
-class ChildError(RuntimeError):
+class ChildError(RhtlError, RuntimeError):
     """A child process failed to start, exited early or did not become ready in time."""
 
 

@@ -29,6 +29,8 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import zenoh
 
+from rhtl.errors import RhtlError
+
 if TYPE_CHECKING:
     from rhtl.security.role_material import RoleSecurity
 
@@ -38,11 +40,11 @@ _LOCATOR_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial
 _HOST_RE = re.compile(r"^[a-z0-9\-]+/(\[(?P<ip6>[^\]]+)\]|(?P<host>[^:/#]+))")
 
 
-class ZenohEndpointError(ValueError):
+class ZenohEndpointError(RhtlError, ValueError):
     """A zenoh locator given on the command line is malformed (bad input, exit status 2)."""
 
 
-class ZenohOpenError(RuntimeError):
+class ZenohOpenError(RhtlError, RuntimeError):
     """A zenoh session could not be opened (e.g. an address this machine cannot bind)."""
 
 

@@ -33,6 +33,7 @@ import numpy as np
 
 from rhtl.frames import quat_to_euler
 from sitl.controller import CascadeController, FlightTarget
+from sitl.errors import SitlError
 from sitl.estimator import Estimator
 from sitl.vehicle import Quadrotor
 
@@ -48,7 +49,7 @@ class Behaviour(enum.Enum):
     RTL = "rtl"
 
 
-class ArmRefused(Exception):
+class ArmRefused(SitlError):
     """Arming or disarming refused; ``str()`` says why (sent as STATUSTEXT)."""
 
 

@@ -34,11 +34,12 @@ from collections.abc import Sequence
 from rhtl.grid import Cell
 from rhtl.messages import FloorTruth
 from rhtl.mission import AfterVisit, AtStep, AtTime, Mission
+from sitl.errors import SitlError
 
 log = logging.getLogger(__name__)
 
 
-class FloorError(ValueError):
+class FloorError(SitlError, ValueError):
     """The mission's floor schedule cannot be shown in flight."""
 
 

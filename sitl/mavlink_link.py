@@ -32,6 +32,7 @@ from types import ModuleType
 from typing import Any
 
 from rhtl.mavlink_signing import use_reference_signature_check
+from sitl.errors import SitlError
 from sitl.faults import FaultInjector
 
 log = logging.getLogger(__name__)
@@ -40,7 +41,7 @@ _URL_RE = re.compile(r"^(udpin|udpout):(?://)?([^:]+):(\d+)$")
 _SIGNING_EPOCH_S = 1420070400  # 2015-01-01 UTC
 
 
-class LinkUrlError(ValueError):
+class LinkUrlError(SitlError, ValueError):
     pass
 
 

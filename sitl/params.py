@@ -32,8 +32,10 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.errors import SitlError
 
-class ParamFileError(ValueError):
+
+class ParamFileError(SitlError, ValueError):
     """A parameter file or ``--param`` assignment that cannot be applied (one line)."""
 
 

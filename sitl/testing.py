@@ -30,9 +30,10 @@ from pathlib import Path
 from typing import IO, Any
 
 from rhtl.processes import free_tcp_port, free_udp_port
+from sitl.errors import SitlError
 
 
-class SitlStartError(RuntimeError):
+class SitlStartError(SitlError, RuntimeError):
     """The SITL did not become ready; the message includes its stderr."""
 
 

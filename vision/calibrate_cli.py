@@ -43,6 +43,7 @@ from rhtl.grid import Cell
 from rhtl.messages import CameraFrame
 from rhtl.mission import Mission, MissionError, load_mission, require_camera
 from rhtl.mission_fields import FieldReader
+from vision.errors import VisionError
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +54,7 @@ MAX_POSE_WAIT_S = 1.0  # a frame waits this long (capture time) for a pose after
 MAX_WAITING = 300
 
 
-class UsageError(ValueError):
+class UsageError(VisionError, ValueError):
     """Bad command-line input; ``str()`` is the one-line message."""
 
 

@@ -51,6 +51,7 @@ from rhtl.colors import (
 )
 from rhtl.grid import Cell
 from rhtl.mission import RGB, Mission
+from vision.errors import VisionError
 from vision.projection import CameraPose, CellSampler, floor_footprint_cells
 
 MIN_SAMPLES = 200
@@ -60,7 +61,7 @@ SHRINK = 0.98
 OUTSIDE = "outside every region"
 
 
-class CalibrationError(ValueError):
+class CalibrationError(VisionError, ValueError):
     """The frames cannot calibrate the colours; ``str()`` says what is missing and why."""
 
 

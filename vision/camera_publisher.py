@@ -54,15 +54,16 @@ from rhtl.camera_model import CameraModel
 from rhtl.cli_options import add_vehicle_option, add_zenoh_options
 from rhtl.clock import Clock, EpochClock
 from rhtl.messages import CameraFrame, CameraIntrinsics
+from vision.errors import VisionError
 
 log = logging.getLogger(__name__)
 
 
-class CameraError(RuntimeError):
+class CameraError(VisionError, RuntimeError):
     """The camera source cannot be opened or stopped delivering frames."""
 
 
-class CameraSourceError(ValueError):
+class CameraSourceError(VisionError, ValueError):
     """A source this OpenCV cannot open at all (bad input: exit status 2)."""
 
 

@@ -45,7 +45,7 @@ from rhtl.camera_model import CameraModel, CameraModelError, CameraMount
 from rhtl.grid import Grid
 from rhtl.messages import CameraIntrinsics, CellObservation
 from vision.color_table import UNKNOWN, ColorTable, chroma_from_bgr, washout_labels
-from vision.projection import CameraPose, CellSampler, VisionError, floor_footprint_cells
+from vision.projection import CameraPose, CellSampler, ProjectionError, floor_footprint_cells
 
 
 @dataclass(frozen=True)
@@ -65,13 +65,13 @@ class ClassifierParams:
 
 
 def check_frame(image_bgr: object, k: CameraIntrinsics) -> np.ndarray:
-    """The frame as a (h, w, 3) uint8 array, or :class:`VisionError` saying what is wrong."""
+    """The frame as a (h, w, 3) uint8 array, or :class:`ProjectionError` saying what is wrong."""
     if not isinstance(image_bgr, np.ndarray):
-        raise VisionError(f"frame: expected a numpy array, got {type(image_bgr).__name__}")
+        raise ProjectionError(f"frame: expected a numpy array, got {type(image_bgr).__name__}")
     if image_bgr.dtype != np.uint8:
-        raise VisionError(f"frame: expected dtype uint8 (BGR 0..255), got {image_bgr.dtype}")
+        raise ProjectionError(f"frame: expected dtype uint8 (BGR 0..255), got {image_bgr.dtype}")
     if image_bgr.shape != (k.height, k.width, 3):
-        raise VisionError(
+        raise ProjectionError(
             f"frame: expected shape ({k.height}, {k.width}, 3) (BGR, as the intrinsics say), "
             f"got {image_bgr.shape}"
         )
@@ -80,13 +80,13 @@ def check_frame(image_bgr: object, k: CameraIntrinsics) -> np.ndarray:
 
 def camera_model(camera: CameraIntrinsics | CameraModel) -> CameraModel:
     """A camera model (a bare set of intrinsics is an ideal pinhole), or
-    :class:`VisionError` saying what is wrong with it."""
+    :class:`ProjectionError` saying what is wrong with it."""
     if isinstance(camera, CameraModel):
         return camera
     try:
         return CameraModel(camera, source="intrinsics")
     except CameraModelError as exc:
-        raise VisionError(
+        raise ProjectionError(
             f"intrinsics {camera}: expected positive width, height, fx, fy and finite cx, cy ({exc})"
         ) from None
 

@@ -29,11 +29,12 @@ from rhtl import keys
 from rhtl.cli_options import add_vehicle_option, add_zenoh_options
 from rhtl.messages import CameraIntrinsics
 from rhtl.mission import Mission, MissionError, load_mission, require_camera
+from vision.errors import VisionError
 
 log = logging.getLogger(__name__)
 
 
-class UsageError(ValueError):
+class UsageError(VisionError, ValueError):
     """Bad command-line input; ``str()`` is the one-line message."""
 
 

@@ -43,9 +43,10 @@ import numpy as np
 from rhtl.camera_model import CameraModel, CameraMount
 from rhtl.frames import quat_to_matrix
 from rhtl.grid import Cell, Grid
+from vision.errors import VisionError
 
 
-class VisionError(ValueError):
+class ProjectionError(VisionError, ValueError):
     """Input the vision pipeline cannot use (the message says which and why)."""
 
 
@@ -68,9 +69,11 @@ class CameraPose:
         pos = np.asarray(pos_enu_m, dtype=float)
         q = np.asarray(quat_enu_flu_wxyz, dtype=float)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise VisionError(f"camera position {list(pos_enu_m)}: expected 3 finite ENU metres")
+            raise ProjectionError(
+                f"camera position {list(pos_enu_m)}: expected 3 finite ENU metres"
+            )
         if q.shape != (4,) or not np.all(np.isfinite(q)) or float(np.dot(q, q)) < 1e-12:
-            raise VisionError(
+            raise ProjectionError(
                 f"camera attitude {list(quat_enu_flu_wxyz)}: expected a non-zero quaternion (w, x, y, z)"
             )
         m = mount or CameraMount()
@@ -145,9 +148,9 @@ class CellSampler:
 
     def __init__(self, grid: Grid, samples_per_side: int = 6, margin_frac: float = 0.2) -> None:
         if samples_per_side < 2:
-            raise VisionError(f"samples_per_side {samples_per_side}: expected >= 2")
+            raise ProjectionError(f"samples_per_side {samples_per_side}: expected >= 2")
         if not 0.0 <= margin_frac < 0.5:
-            raise VisionError(f"margin_frac {margin_frac}: expected 0 <= margin < 0.5")
+            raise ProjectionError(f"margin_frac {margin_frac}: expected 0 <= margin < 0.5")
         self.grid = grid
         self.margin_frac = margin_frac
         lin = np.linspace(margin_frac, 1.0 - margin_frac, samples_per_side)

@@ -59,6 +59,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Literal
 
+from ground_station.errors import GroundStationError
 from ground_station.planner.automata import Buchi, Dfa
 from ground_station.planner.deferral import (
     Deferred,
@@ -92,7 +93,7 @@ UNKNOWN = "unknown"
 log = logging.getLogger(__name__)
 
 
-class Unsatisfiable(Exception):
+class Unsatisfiable(GroundStationError):
     """The global mission cannot be satisfied on this grid (Alg. 3 line 4)."""
 
 

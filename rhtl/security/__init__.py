@@ -16,7 +16,9 @@ Nothing here runs at import; ``cryptography`` is imported only by the modules th
 
 from __future__ import annotations
 
+from rhtl.errors import RhtlError
 
-class SecurityError(ValueError):
+
+class SecurityError(RhtlError, ValueError):
     """Security material that is missing, invalid or not the role's: one line naming the
     file and what is wrong (bad input: exit status 2)."""

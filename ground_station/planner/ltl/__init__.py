@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+from ground_station.errors import GroundStationError
 from ground_station.planner.automata import Buchi, Dfa
 from ground_station.planner.ltl.buchi import build_buchi
 from ground_station.planner.ltl.cosafe import build_dfa
@@ -46,7 +47,7 @@ __all__ = [
 ]
 
 
-class NotCoSafeError(ValueError):
+class NotCoSafeError(GroundStationError, ValueError):
     """The formula is not syntactically co-safe, so it has no DFA of good prefixes."""
 
 

@@ -23,6 +23,7 @@ import subprocess
 import tempfile
 from collections.abc import Iterable
 
+from ground_station.errors import GroundStationError
 from ground_station.planner.automata import TRUE_CUBE, Buchi, Cube, Edge, Guard
 from ground_station.planner.ltl.parser import LtlSyntaxError, parse
 from ground_station.planner.ltl.syntax import And, Const, Formula, Not, Or, Prop
@@ -30,11 +31,11 @@ from ground_station.planner.ltl.syntax import And, Const, Formula, Not, Or, Prop
 TRANSLATORS = ("spin", "ltl2ba")
 
 
-class ExternalTranslatorError(RuntimeError):
+class ExternalTranslatorError(GroundStationError, RuntimeError):
     """The external translator is missing, failed, timed out or printed no never claim."""
 
 
-class NeverClaimError(ValueError):
+class NeverClaimError(GroundStationError, ValueError):
     """A never claim that cannot be read (names the line)."""
 
 

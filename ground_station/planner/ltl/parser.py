@@ -28,6 +28,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from ground_station.errors import GroundStationError
 from ground_station.planner.ltl.syntax import (
     FALSE,
     TRUE,
@@ -46,7 +47,7 @@ from ground_station.planner.ltl.syntax import (
 )
 
 
-class LtlSyntaxError(ValueError):
+class LtlSyntaxError(GroundStationError, ValueError):
     """A formula that does not parse. ``str()`` is one line naming the column."""
 
     def __init__(self, message: str, text: str, column: int) -> None:
