@@ -314,6 +314,17 @@ class FlightInterface:
         first setpoint towards it is sent at once, not at the next tick; ``command_mono_s``
         (the ``time.monotonic()`` the command was sent) times that decision → setpoint;
         ``target`` (where the planner is heading) is for the record only."""
+        self.start_move(cell, target, command_mono_s)
+        return self.wait_arrival()
+
+    def start_move(
+        self,
+        cell: Sequence[int],
+        target: Sequence[int] | None = None,
+        command_mono_s: float | None = None,
+    ) -> None:
+        """The first half of :meth:`fly_to`: check the cell, set the move and send its first
+        setpoint, without waiting (``rhtl onboard`` calls it from the command's callback)."""
         self._raise_if_aborted()
         if self._cell is None or self._loop_thread is None:
             raise RuntimeError("fly_to before take_off")
@@ -338,6 +349,9 @@ class FlightInterface:
         self._step_now()
         if command_mono_s is not None:
             self._rec.decision_ms.append((time.monotonic() - command_mono_s) * 1000.0)
+
+    def wait_arrival(self) -> CellReached:
+        """The second half of :meth:`fly_to`: wait for the move under way to arrive."""
         return self._wait_move()
 
     def hold_current_cell(self, reason: str) -> None:

@@ -36,6 +36,7 @@ import logging
 import queue
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any
 
 from onboard.flight_interface import FlightInterface
@@ -51,6 +52,14 @@ log = logging.getLogger(__name__)
 STATE_HZ = 10.0
 HOLD_AFTER_S = 2.0
 PLANNER_TIMEOUT_S = 8.0
+
+
+@dataclass(frozen=True)
+class _Started:
+    """A move started from the command callback (or the error that refused it)."""
+
+    cmd: FlightCommand
+    error: Exception | None
 
 
 class OnboardServer:
@@ -84,7 +93,9 @@ class OnboardServer:
         self._lock = threading.Lock()
         self._heard_s: float | None = None  # clock time of the planner's last word
         self._held = False
-        self._queue: queue.Queue[FlightCommand | None] = queue.Queue()
+        self._queue: queue.Queue[FlightCommand | _Started | None] = queue.Queue()
+        self._idle = threading.Event()  # the worker waits for a command
+        self._idle.set()
         self._stop = threading.Event()
         self._landing: threading.Thread | None = None
         self._pub_state = session.declare_publisher(keys.onboard_state(vehicle))
@@ -147,6 +158,10 @@ class OnboardServer:
             self.acked_seq = cmd.seq
         if cmd.kind == "land":
             self._land(f"planner command {cmd.seq}")
+        elif cmd.kind == "move" and self._idle.is_set() and self.aborted is None:
+            # the first setpoint from this thread, one hand-over sooner; the worker waits
+            self._idle.clear()
+            self._queue.put(self._started(cmd))
         else:
             self._queue.put(cmd)
         self._publish_state()  # acknowledge at once
@@ -169,15 +184,31 @@ class OnboardServer:
             self.aborted = reason
         self._land(reason)
 
+    def _started(self, cmd: FlightCommand) -> _Started:
+        """Start ``cmd``'s move here; the worker then only waits for the arrival."""
+        assert cmd.next_cell is not None
+        try:
+            self.fi.start_move(cmd.next_cell, cmd.target_cell, command_mono_s=cmd.sent_mono_s)
+            return _Started(cmd, None)
+        except (FlightAborted, ValueError) as exc:
+            return _Started(cmd, exc)
+
     def _work(self) -> None:
         while not self._stop.is_set():
-            cmd = self._queue.get()
-            if cmd is None or self._stop.is_set():
+            self._idle.set()
+            item = self._queue.get()
+            self._idle.clear()
+            if item is None or self._stop.is_set():
                 return
+            cmd = item.cmd if isinstance(item, _Started) else item
             if self.aborted is not None:
                 continue
             try:
-                if cmd.kind == "take_off":
+                if isinstance(item, _Started):
+                    if item.error is not None:
+                        raise item.error
+                    reached = self.fi.wait_arrival()
+                elif cmd.kind == "take_off":
                     reached = self.fi.take_off(self.preflight)
                 else:
                     assert cmd.next_cell is not None
