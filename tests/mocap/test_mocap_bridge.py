@@ -26,6 +26,8 @@ from rhtl.messages import MocapPose
 from rhtl.mocap_urls import MocapUrlError, parse_mocap_url, require_extra
 from rhtl.processes import free_tcp_port
 
+pytestmark = pytest.mark.slow  # starts processes (the bridge, rhtl vision)
+
 REPO = Path(__file__).resolve().parents[2]
 HAS_MC = importlib.util.find_spec("motioncapture") is not None
 HAS_NATNET = importlib.util.find_spec("natnet") is not None

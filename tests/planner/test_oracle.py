@@ -137,6 +137,7 @@ def _check(mission, heuristic, cell, sensed, rng) -> None:
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
+@pytest.mark.slow  # long: out of the fast lane
 @given(situations())
 def test_controller_agrees_with_the_oracle(situation) -> None:
     if STATS["t0"] is None:
@@ -171,6 +172,7 @@ LETTERS = ("assist", "extinguish", "rescue", "unsafe")
     word=st.lists(st.sampled_from((None, *LETTERS)), max_size=10),
     inserts=st.lists(st.tuples(st.integers(0, 10), st.integers(0, 10)), max_size=6),
 )
+@pytest.mark.slow  # long: out of the fast lane
 def test_alg2_formulas_depend_only_on_the_order_of_first_occurrences(
     present, prio, word, inserts
 ) -> None:
@@ -194,6 +196,7 @@ def test_alg2_formulas_depend_only_on_the_order_of_first_occurrences(
     assert holds_on_finite_cosafe(phi, [*longer, {"end"}]) == verdict
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_reduced_search_matches_every_walk_on_small_windows() -> None:
     """On 3×3 windows, the shortest satisfying walk per (end cell, first move) found by the
     oracle's reduced search equals the one found by enumerating every walk of U up to

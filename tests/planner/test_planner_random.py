@@ -124,6 +124,7 @@ def check_run(mission, heuristic, steps):
     return "ok", checked
 
 
+@pytest.mark.slow  # long: out of the fast lane
 @pytest.mark.parametrize("heuristic", ["adaptive", "manhattan"])
 def test_random_missions(heuristic):
     rng = random.Random(20130624)

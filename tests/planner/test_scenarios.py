@@ -168,6 +168,7 @@ def generated(n_worlds: int, seed: int, families=FAMILIES):
                 yield scn
 
 
+@pytest.mark.slow  # long: out of the fast lane
 @pytest.mark.parametrize("seed", [1, 2, 3, 4])
 def test_generated_scenarios(seed) -> None:
     counts: dict[str, int] = {}
@@ -186,6 +187,7 @@ def test_generated_scenarios(seed) -> None:
     assert counts.get("hidden", 0) >= 8 and len(counts) == len(FAMILIES), counts
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_hidden_request_is_served_second_and_both_are_served() -> None:
     """The issue's story on random worlds: the low-priority request on the path is served
     on arrival, the higher one then seen is served next; the run goes on in both modes."""
@@ -200,6 +202,7 @@ def test_hidden_request_is_served_second_and_both_are_served() -> None:
     assert stories >= 10
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_plan_cli_says_the_same(tmp_path, capsys) -> None:
     """A sample of scenarios through ``rhtl plan`` itself."""
     for n, scn in enumerate(generated(6, 7)):

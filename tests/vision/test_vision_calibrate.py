@@ -82,6 +82,7 @@ def rhtl(*args: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_a_cast_of_15_percent_is_classified_after_calibration(tmp_path: Path) -> None:
     (tmp_path / "m.toml").write_text(mission_text())
     m = load_mission(tmp_path / "m.toml")
@@ -118,6 +119,7 @@ def test_a_cast_of_15_percent_is_classified_after_calibration(tmp_path: Path) ->
     assert wrong <= 0.001 * n, conf
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_a_colour_shown_in_one_region_only_is_carried_to_the_other_by_its_white_point() -> None:
     m = parse_mission(mission_text(), source="<m>")
     names = [n for n in m.color_table if n != "free"]
@@ -138,6 +140,7 @@ def test_a_colour_shown_in_one_region_only_is_carried_to_the_other_by_its_white_
     assert {(f.region, f.label) for f in result.fits} >= {("east", x) for x in [*names, "free"]}
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_calibration_failures_say_why(tmp_path: Path) -> None:
     m = parse_mission(mission_text(), source="<m>")
     cal = ColorCalibrator(m, {c: "photo" for c in [(2, 2)]})
@@ -190,6 +193,7 @@ def test_calibrated_colours_in_the_mission_are_validated(tmp_path: Path) -> None
         ColorTable.from_mission(m)
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_live_calibration_over_zenoh_saves_a_reusable_frame_set(tmp_path: Path) -> None:
     from rhtl.zenoh_config import open_session
 

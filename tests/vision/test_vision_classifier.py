@@ -144,6 +144,7 @@ def test_avoidance_cell_half_covered_is_never_free(mission: Mission) -> None:
     assert labels[40] == "free"  # nothing of the colour is left in the inner region
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_full_flight_accuracy(mission: Mission) -> None:
     """The issue's bar on a (shortened) full-coverage flight with default effects."""
     floor = Floor(mission)

@@ -23,6 +23,8 @@ from sitl.camera import FloorRenderer
 from sitl.floor import Floor
 from vision.testing import PAPER_LIKE_MISSION_TOML, paper_like_mission
 
+pytestmark = pytest.mark.slow  # starts processes (the bridge, rhtl vision)
+
 RHTL = [sys.executable, "-m", "rhtl.cli", "vision"]
 
 

@@ -87,6 +87,7 @@ def connect(rig: Rig, renderer: FloorRenderer) -> None:
         wait_for_seq(rig, 10**6 + k)
 
 
+@pytest.mark.slow  # long: out of the fast lane
 def test_process_publishes_one_fused_observation_per_frame(rig: Rig) -> None:
     m = rig.mission
     session = open_session(connect=[rig.endpoint])
