@@ -16,6 +16,7 @@ usage: python benchmarks/bench_run.py [--speeds 5,1] [--duration-s 150] [--missi
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import subprocess
 import sys
@@ -35,6 +36,24 @@ def paper_trajectory_sim_s(summary: dict) -> float | None:
         if s["request"] == "photo" and {"upload", "assist", "extinguish"} <= seen:
             return round(s["t_s"] - t0, 2)
     return None
+
+
+def recorded_setpoint_period_ms(run_dir: Path) -> dict | None:
+    """p50/p99/max of the clock ms between the setpoints the flight interface published (as
+    recorded in run.mcap): the same figure for a flight interface in ``rhtl run``'s process
+    (before issue 12) and in its own (after)."""
+    try:
+        from ground_station.recording import read_recording
+
+        ts = [float(sp["t_s"]) for sp in read_recording(run_dir).setpoints if "t_s" in sp]
+    except Exception as exc:  # a benchmark figure, never a failure of the run
+        return {"error": str(exc)}
+    ts.sort()
+    d = sorted((b - a) * 1000.0 for a, b in itertools.pairwise(ts))
+    if not d:
+        return None
+    return {"n": len(d), "p50": round(d[len(d) // 2], 3), "p99": round(d[int(0.99 * (len(d) - 1))], 3),
+            "max": round(d[-1], 3)}  # fmt: skip
 
 
 def run_once(
@@ -71,7 +90,9 @@ def run_once(
             "error": proc.stderr.strip().splitlines()[-3:],
         }
     summary = json.loads((run_dir / "summary.json").read_text())
+    recorded = recorded_setpoint_period_ms(run_dir)
     return {
+        "recorded_setpoint_period_ms": recorded,
         "speed": speed,
         "exit": proc.returncode,
         "status": summary["status"],
