@@ -30,8 +30,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from onboard.cli_usage import OneLineParser, UsageError
-from onboard.identity import COMPID_ONBOARD, DEFAULT_SYSID, IdentityError, MavIdentity
+from onboard.cli_usage import OneLineParser, UsageError, add_identity_options
+from onboard.identity import COMPID_ONBOARD, IdentityError, MavIdentity
 from onboard.server import HOLD_AFTER_S, PLANNER_TIMEOUT_S
 from rhtl.cli_options import add_vehicle_option, add_zenoh_options, positive_seconds
 from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
@@ -52,14 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim-clock", action="store_true", help="follow the SITL's clock on zenoh")
     p.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or a passphrase)")
     p.add_argument("--tlog", metavar="PATH", help="write the MAVLink link to this .tlog")
-    p.add_argument(
-        "--mav-sysid", type=int, default=DEFAULT_SYSID,
-        help=f"rhtl's MAVLink system id (default {DEFAULT_SYSID}; never QGroundControl's 255)",
-    )  # fmt: skip
-    p.add_argument(
-        "--mav-compid", type=int, default=COMPID_ONBOARD,
-        help=f"rhtl's MAVLink component id (default {COMPID_ONBOARD}, an onboard computer)",
-    )  # fmt: skip
+    add_identity_options(p, compid=COMPID_ONBOARD)
     add_zenoh_options(p)
     add_vehicle_option(p)
     g = p.add_argument_group("safety")

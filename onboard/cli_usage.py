@@ -19,14 +19,16 @@ class OneLineParser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def add_identity_options(p: argparse.ArgumentParser) -> None:
+def add_identity_options(p: argparse.ArgumentParser, compid: int = COMPID_GROUND) -> None:
+    """``--mav-sysid`` / ``--mav-compid``; ``compid`` is the default component id (190 on the
+    ground, :data:`onboard.identity.COMPID_ONBOARD` for ``rhtl onboard``)."""
     p.add_argument(
         "--mav-sysid", type=int, default=DEFAULT_SYSID,
         help=f"rhtl's MAVLink system id (default {DEFAULT_SYSID}; never QGroundControl's 255)",
     )  # fmt: skip
     p.add_argument(
-        "--mav-compid", type=int, default=COMPID_GROUND,
-        help=f"rhtl's MAVLink component id (default {COMPID_GROUND})",
+        "--mav-compid", type=int, default=compid,
+        help=f"rhtl's MAVLink component id (default {compid})",
     )  # fmt: skip
 
 

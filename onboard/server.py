@@ -44,7 +44,7 @@ from onboard.safety import AIRBORNE, State
 from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled
 from rhtl.flight import FlightAborted
-from rhtl.messages import MessageError
+from rhtl.messages import decode_sample
 from rhtl.onboard_messages import Arrival, FlightCommand, OnboardState, PlannerHeartbeat
 
 log = logging.getLogger(__name__)
@@ -129,10 +129,8 @@ class OnboardServer:
             return True
 
     def _on_heartbeat(self, sample: Any) -> None:
-        try:
-            hb = PlannerHeartbeat.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.debug("bad planner heartbeat: %s", exc)
+        hb = decode_sample(sample, PlannerHeartbeat.from_bytes, "planner heartbeat", log)
+        if hb is None:
             return
         with self._lock:
             if hb.planner_id == self.planner_id:
@@ -144,12 +142,8 @@ class OnboardServer:
             self._held = False
 
     def _on_command(self, sample: Any) -> None:
-        try:
-            cmd = FlightCommand.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.warning("bad flight command: %s", exc)
-            return
-        if not self._owner_ok(cmd.planner_id):
+        cmd = decode_sample(sample, FlightCommand.from_bytes, "flight command", log)
+        if cmd is None or not self._owner_ok(cmd.planner_id):
             return
         with self._lock:
             self._heard()

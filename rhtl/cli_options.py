@@ -49,24 +49,22 @@ def parse_speed(text: str) -> Speed:
     return Speed(v)
 
 
-def positive_seconds(text: str) -> float:
+def _positive(text: str, what: str) -> float:
     try:
         v = float(text)
     except ValueError:
         v = math.nan
     if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a positive {what}, got {text!r}")
     return v
+
+
+def positive_seconds(text: str) -> float:
+    return _positive(text, "number of seconds")
 
 
 def positive_number(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
+    return _positive(text, "number")
 
 
 def add_zenoh_options(

@@ -15,9 +15,11 @@ FLU (x forward, y left, z up) into ENU (``quat_enu_flu_wxyz``).
 from __future__ import annotations
 
 import json
+import logging
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -29,6 +31,22 @@ Quat = tuple[float, float, float, float]
 
 class MessageError(RhtlError, ValueError):
     """Bytes that are not the expected message."""
+
+
+T = TypeVar("T")
+
+
+def decode_sample(
+    sample: Any, from_bytes: Callable[[bytes], T], what: str, logger: logging.Logger
+) -> T | None:
+    """A zenoh sample's payload decoded by ``from_bytes``, or None (logged at warning,
+    naming ``what``) for bytes that are not that message: input from the network is
+    hostile, and a subscriber callback must never raise."""
+    try:
+        return from_bytes(sample.payload.to_bytes())
+    except MessageError as exc:
+        logger.warning("bad %s: %s", what, exc)
+        return None
 
 
 def _unpack(fmt: struct.Struct, magic: bytes, data: bytes, what: str) -> tuple[Any, ...]:

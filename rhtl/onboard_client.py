@@ -33,7 +33,7 @@ from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled
 from rhtl.flight import CellReached, FlightAborted, OnboardLost
 from rhtl.grid import Cell
-from rhtl.messages import MessageError
+from rhtl.messages import decode_sample
 from rhtl.onboard_messages import (
     Arrival,
     CommandKind,
@@ -96,10 +96,8 @@ class OnboardClient:
 
     # ------------------------------------------------------------------ input
     def _on_state(self, sample: Any) -> None:
-        try:
-            st = OnboardState.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.warning("bad onboard state: %s", exc)
+        st = decode_sample(sample, OnboardState.from_bytes, "onboard state", log)
+        if st is None:
             return
         if st.planner_id not in (None, self.planner_id):
             log.warning("the onboard process serves planner %s, not us", st.planner_id)
@@ -115,10 +113,8 @@ class OnboardClient:
             self._cond.notify_all()
 
     def _on_arrival(self, sample: Any) -> None:
-        try:
-            a = Arrival.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.warning("bad arrival: %s", exc)
+        a = decode_sample(sample, Arrival.from_bytes, "arrival", log)
+        if a is None:
             return
         with self._cond:
             self._arrivals[a.seq] = a

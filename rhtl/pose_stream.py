@@ -25,7 +25,7 @@ from typing import Any
 
 from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled
-from rhtl.messages import MessageError, MocapPose
+from rhtl.messages import MocapPose, decode_sample
 
 log = logging.getLogger(__name__)
 
@@ -55,12 +55,9 @@ class PoseStream:
         self._listeners.append(fn)
 
     def on_sample(self, sample: Any) -> None:
-        try:
-            pose = MocapPose.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.debug("bad mocap pose: %s", exc)
-            return
-        self.on_pose(pose)
+        pose = decode_sample(sample, MocapPose.from_bytes, "mocap pose", log)
+        if pose is not None:
+            self.on_pose(pose)
 
     def on_pose(self, pose: MocapPose) -> None:
         if self.restamp_clock is not None:

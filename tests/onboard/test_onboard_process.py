@@ -2,7 +2,7 @@
 :class:`onboard.server.OnboardServer` around a :class:`FlightInterface` on the
 :class:`onboard.null_backend.NullBackend`, driven by :class:`rhtl.onboard_client.OnboardClient`.
 
-The clock runs 10× the wall clock so a flight of a few cells takes a second; the oracle for
+The clock runs 5× the wall clock so a flight of a few cells takes a second or two; the oracle for
 each test is what the brief of issue 12 demands (acknowledged resends, duplicates and other
 planners ignored, a silent planner → hold then land, a lost onboard process → the planner
 stops), observed on the wire or on the vehicle, not on the code's own bookkeeping."""
@@ -33,11 +33,11 @@ from rhtl.zenoh_config import open_session
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSION = load_mission(ROOT / "missions" / "paper.toml")
-SPEED = 10.0
+SPEED = 5.0  # a loaded 2-core box must still step the 50 Hz loop
 
 
 class FastClock:
-    """Mission time at ``SPEED`` × wall time (what a SITL at --speed 10 would give)."""
+    """Mission time at ``SPEED`` × wall time (what a SITL at that --speed would give)."""
 
     def __init__(self) -> None:
         self._t0 = time.monotonic()
@@ -196,7 +196,7 @@ def test_a_lost_onboard_process_stops_the_planner() -> None:
         t0 = time.monotonic()
         with pytest.raises(OnboardLost, match="onboard process lost"):
             c.fly_to((start[0], start[1] + 1))
-        assert time.monotonic() - t0 < 2.0  # 3 s of mission time at 10x, plus slack
+        assert time.monotonic() - t0 < 3.0  # 3 s of mission time at 5x, plus slack
         c.close()
 
 
