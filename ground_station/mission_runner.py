@@ -36,7 +36,7 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -369,12 +369,3 @@ class MissionRunner:
             + "".join(f"  deferred {x['request']} at {x['cell']}" for x in doc["deferred"])
             + ("" if doc["status"] == "ok" else f"  {doc['status'].upper()}: {doc['reason']}")
         )
-
-
-def served_in_order(decisions: Sequence[Mapping[str, Any]]) -> list[Served]:
-    """The served requests of a list of recorded decisions."""
-    return [
-        Served(r, (d["input_cell"][0], d["input_cell"][1]), float(d["t_s"]))
-        for d in decisions
-        for r in d.get("serviced", [])
-    ]

@@ -49,10 +49,16 @@ def decode_sample(
         return None
 
 
+WIRE_VERSION = 1  # the byte after the magic; another version is refused, not misread
+
+
 def _unpack(fmt: struct.Struct, magic: bytes, data: bytes, what: str) -> tuple[Any, ...]:
     if len(data) < fmt.size or data[:4] != magic:
         raise MessageError(f"not a {what} message ({len(data)} bytes)")
-    return fmt.unpack_from(data)
+    fields = fmt.unpack_from(data)
+    if fields[1] != WIRE_VERSION:
+        raise MessageError(f"{what} message of version {fields[1]}: expected {WIRE_VERSION}")
+    return fields
 
 
 # ----------------------------------------------------------------------------- pose
@@ -70,7 +76,7 @@ class MocapPose:
     seq: int = 0
 
     def to_bytes(self) -> bytes:
-        return _POSE.pack(b"RPOS", 1, self.seq, self.t_s, *self.pos_enu_m, *self.quat_enu_flu_wxyz)
+        return _POSE.pack(b"RPOS", WIRE_VERSION, self.seq, self.t_s, *self.pos_enu_m, *self.quat_enu_flu_wxyz)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> MocapPose:
@@ -92,7 +98,7 @@ class ClockTick:
     speed: float = 1.0
 
     def to_bytes(self) -> bytes:
-        return _CLOCK.pack(b"RCLK", 1, self.t_s, self.speed)
+        return _CLOCK.pack(b"RCLK", WIRE_VERSION, self.t_s, self.speed)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> ClockTick:
@@ -137,7 +143,7 @@ class CameraFrame:
                 f"frame shape {img.shape} does not match intrinsics {k.width}x{k.height}"
             )
         head = _FRAME.pack(
-            b"RFRM", 1, self.seq, self.t_s, k.width, k.height, k.fx, k.fy, k.cx, k.cy
+            b"RFRM", WIRE_VERSION, self.seq, self.t_s, k.width, k.height, k.fx, k.fy, k.cx, k.cy
         )
         return head + img.tobytes()
 

@@ -28,7 +28,6 @@ from ground_station.planner.local_formula import END
 from ground_station.planner.local_system import LocalSystem
 from rhtl.grid import Cell
 
-MOVES: tuple[tuple[int, int], ...] = ((0, -1), (-1, 0), (0, 1), (1, 0), (0, 0))  # S W N E stay
 _END_LETTER = frozenset({END})
 _EMPTY: frozenset[str] = frozenset()
 

@@ -57,3 +57,14 @@ def test_foreign_bytes_raise_message_error(cls):
     for junk in (b"", b"garbage", b"\xff\xfe" * 40, b"[1, 2]"):
         with pytest.raises(MessageError):
             cls.from_bytes(junk)
+
+
+def test_a_message_of_another_version_is_refused_not_misread() -> None:
+    from rhtl.messages import ClockTick, MessageError, MocapPose
+
+    for msg in (MocapPose(1.0, (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0), 7), ClockTick(2.0, 1.0)):
+        data = bytearray(msg.to_bytes())
+        assert type(msg).from_bytes(bytes(data)) == msg
+        data[4] = 2  # the version byte after the magic
+        with pytest.raises(MessageError, match="version 2"):
+            type(msg).from_bytes(bytes(data))
