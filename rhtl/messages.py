@@ -76,7 +76,9 @@ class MocapPose:
     seq: int = 0
 
     def to_bytes(self) -> bytes:
-        return _POSE.pack(b"RPOS", WIRE_VERSION, self.seq, self.t_s, *self.pos_enu_m, *self.quat_enu_flu_wxyz)
+        return _POSE.pack(
+            b"RPOS", WIRE_VERSION, self.seq, self.t_s, *self.pos_enu_m, *self.quat_enu_flu_wxyz
+        )
 
     @classmethod
     def from_bytes(cls, data: bytes) -> MocapPose:
