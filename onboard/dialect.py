@@ -4,7 +4,8 @@ The backends (:mod:`onboard.mavlink_backend`, :mod:`onboard.mavsdk_backend`), th
 sequence (:mod:`onboard.start_sequence`) and ``rhtl preflight`` (:mod:`onboard.preflight`)
 never test the firmware's name: they ask its :class:`AutopilotDialect`
 (:class:`onboard.px4_dialect.Px4Dialect`, :class:`onboard.ardupilot_dialect.ArduPilotDialect`),
-chosen once from the ``autopilot`` field of the first heartbeat (:func:`dialect_for`). The
+chosen once from the ``autopilot`` field of the first heartbeat
+(:func:`onboard.dialects.dialect_for`, the registry, so this base imports no dialect). The
 SITL has the same split on the other side of the link (:mod:`sitl.dialect`).
 
 A dialect says: its modes and how to ask for one; the ODOMETRY its receiver accepts and
@@ -156,12 +157,3 @@ class AutopilotDialect(Protocol):
         ...
 
     def preflight_rules(self, ctx: LabContext) -> list[ParamRule]: ...
-
-
-def dialect_for(mav_autopilot: int) -> AutopilotDialect | None:
-    """The dialect of a heartbeat's ``autopilot`` field, None for one rhtl cannot fly."""
-    from onboard.ardupilot_dialect import ArduPilotDialect
-    from onboard.px4_dialect import Px4Dialect
-
-    dialects: tuple[AutopilotDialect, ...] = (Px4Dialect(), ArduPilotDialect())
-    return next((d for d in dialects if d.mav_autopilot == mav_autopilot), None)

@@ -43,7 +43,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from onboard.backend import BackendError
-from onboard.dialect import AutopilotDialect, dialect_for
+from onboard.dialect import AutopilotDialect
+from onboard.dialects import dialect_for
 from onboard.identity import DEFAULT_IDENTITY, MavIdentity
 from rhtl.clock import Clock, ClockClosed, ClockStalled
 from rhtl.links import parse_link_url

@@ -10,7 +10,8 @@ import pytest
 
 from onboard.ardupilot_dialect import ArduPilotDialect
 from onboard.backend import VisionPose
-from onboard.dialect import LOCAL_READY, dialect_for, estimator_missing
+from onboard.dialect import LOCAL_READY, estimator_missing
+from onboard.dialects import dialect_for
 from onboard.identity import IdentityError, MavIdentity
 from onboard.px4_dialect import Px4Dialect
 from rhtl.frames import quat_from_euler
