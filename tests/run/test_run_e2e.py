@@ -183,6 +183,38 @@ def test_ctrl_c_lands_and_leaves_no_orphans(tmp_path: Path) -> None:
     assert read_recording(run_dir).decisions  # the recording was closed properly
 
 
+def test_a_lost_onboard_process_stops_the_planner(tmp_path: Path) -> None:
+    """`kill -9` of the `rhtl onboard` child in flight: the planner says so and stops —
+    status failed, exit 1, the reason in summary.json — and nothing is left running (the
+    autopilot's own offboard-loss failsafe, from the lab parameter set, lands the SITL)."""
+    run_dir = tmp_path / "lost"
+    proc = subprocess.Popen(
+        _rhtl("run", str(PAPER), "--speed", SPEED, "--duration-s", "150", "--record", str(run_dir)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:  # in flight: the onboard child is in processes.json by now
+            if " step    2 " in line:
+                break
+        else:
+            pytest.fail(f"rhtl run ended before flying: {proc.wait()}")
+        manifest = json.loads((run_dir / "processes.json").read_text())
+        onboard = next(c for c in manifest if c["name"] == "onboard")
+        os.kill(onboard["pid"], signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err[-2000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "failed"
+    assert "flight interface lost" in summary["reason"] and "onboard" in summary["reason"]
+    assert _children_gone(run_dir) == []
+
+
 LAB = {ap: str(REPO / "onboard" / "params" / f) for ap, f in
        (("px4", "px4_mocap.params"), ("ardupilot", "ardupilot_mocap.parm"))}  # fmt: skip
 
