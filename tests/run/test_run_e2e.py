@@ -155,21 +155,25 @@ def test_replay_reproduces_the_flight(paper_run) -> None:
     assert Path(report["plot"]).is_file()
 
 
-def test_ctrl_c_lands_and_leaves_no_orphans(tmp_path: Path) -> None:
-    run_dir = tmp_path / "interrupted"
+def _run_in_flight(run_dir: Path) -> subprocess.Popen[str]:
+    """``rhtl run`` of the paper mission, returned once its third decision is in flight."""
     proc = subprocess.Popen(
         _rhtl("run", str(PAPER), "--speed", SPEED, "--duration-s", "150", "--record", str(run_dir)),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if " step    2 " in line:
+            return proc
+    pytest.fail(f"rhtl run ended before flying: {proc.wait()}")
+
+
+def test_ctrl_c_lands_and_leaves_no_orphans(tmp_path: Path) -> None:
+    run_dir = tmp_path / "interrupted"
+    proc = _run_in_flight(run_dir)
     try:
-        assert proc.stderr is not None
-        for line in proc.stderr:  # wait for the first decision in flight
-            if " step    2 " in line:
-                break
-        else:
-            pytest.fail(f"rhtl run ended before flying: {proc.wait()}")
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
     finally:
@@ -188,19 +192,8 @@ def test_a_lost_onboard_process_stops_the_planner(tmp_path: Path) -> None:
     status failed, exit 1, the reason in summary.json — and nothing is left running (the
     autopilot's own offboard-loss failsafe, from the lab parameter set, lands the SITL)."""
     run_dir = tmp_path / "lost"
-    proc = subprocess.Popen(
-        _rhtl("run", str(PAPER), "--speed", SPEED, "--duration-s", "150", "--record", str(run_dir)),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _run_in_flight(run_dir)  # the onboard child is in processes.json by now
     try:
-        assert proc.stderr is not None
-        for line in proc.stderr:  # in flight: the onboard child is in processes.json by now
-            if " step    2 " in line:
-                break
-        else:
-            pytest.fail(f"rhtl run ended before flying: {proc.wait()}")
         manifest = json.loads((run_dir / "processes.json").read_text())
         onboard = next(c for c in manifest if c["name"] == "onboard")
         os.kill(onboard["pid"], signal.SIGKILL)
