@@ -16,6 +16,7 @@ usage: python benchmarks/bench_run.py [--speeds 5,1] [--duration-s 150] [--missi
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import subprocess
 import sys
@@ -37,7 +38,27 @@ def paper_trajectory_sim_s(summary: dict) -> float | None:
     return None
 
 
-def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dict:
+def recorded_setpoint_period_ms(run_dir: Path) -> dict | None:
+    """p50/p99/max of the clock ms between the setpoints the flight interface published (as
+    recorded in run.mcap): the same figure for a flight interface in ``rhtl run``'s process
+    (before issue 12) and in its own (after)."""
+    try:
+        from ground_station.recording import read_recording
+
+        ts = [float(sp["t_s"]) for sp in read_recording(run_dir).setpoints if "t_s" in sp]
+    except Exception as exc:  # a benchmark figure, never a failure of the run
+        return {"error": str(exc)}
+    ts.sort()
+    d = sorted((b - a) * 1000.0 for a, b in itertools.pairwise(ts))
+    if not d:
+        return None
+    return {"n": len(d), "p50": round(d[len(d) // 2], 3), "p99": round(d[int(0.99 * (len(d) - 1))], 3),
+            "max": round(d[-1], 3)}  # fmt: skip
+
+
+def run_once(
+    mission: Path, speed: str, duration_s: float, run_dir: Path, extra: tuple[str, ...] = ()
+) -> dict:
     wall0 = time.monotonic()
     proc = subprocess.run(
         [
@@ -55,6 +76,7 @@ def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dic
             "--quiet",
             "--seed",
             "1",
+            *extra,
         ],
         capture_output=True,
         text=True,
@@ -68,7 +90,9 @@ def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dic
             "error": proc.stderr.strip().splitlines()[-3:],
         }
     summary = json.loads((run_dir / "summary.json").read_text())
+    recorded = recorded_setpoint_period_ms(run_dir)
     return {
+        "recorded_setpoint_period_ms": recorded,
         "speed": speed,
         "exit": proc.returncode,
         "status": summary["status"],
@@ -79,6 +103,8 @@ def run_once(mission: Path, speed: str, duration_s: float, run_dir: Path) -> dic
         "sim_s": summary["sim_s"],
         "paper_trajectory_sim_s": paper_trajectory_sim_s(summary),
         "planner_ms": summary["planner_ms"],
+        "planner_cpu_ms": summary.get("planner_cpu_ms"),
+        "flight": summary.get("flight"),
         "decisions": summary.get("decisions"),
         "served": len(summary["served"]),
         "static_word": "".join(w[0].upper() for w in summary["static_word"]),

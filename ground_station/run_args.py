@@ -14,41 +14,16 @@ import datetime as _dt
 from dataclasses import dataclass
 from pathlib import Path
 
+from ground_station.errors import GroundStationError
+from rhtl.cli_options import Speed, parse_speed, positive_seconds
+
 CAMERA_RATE_HZ = (
     30.0  # the SITL's default; a real camera at another rate only changes the recorded rate
 )
 
 
-class UsageError(ValueError):
+class UsageError(GroundStationError, ValueError):
     """A bad command line; ``str()`` is the one-line message."""
-
-
-def _speed(text: str) -> str:
-    if text == "max":
-        return text
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a positive real-time factor or 'max', got {text!r}"
-        ) from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(
-            f"expected a positive real-time factor or 'max', got {text!r}"
-        )
-    return text
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a positive number of seconds, got {text!r}"
-        ) from None
-    if not v > 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,14 +45,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--duration-s",
-        type=_positive,
+        type=positive_seconds,
         default=150.0,
         help="mission time before landing (default 150)",
     )
     ap.add_argument(
         "--speed",
-        type=_speed,
-        default="1",
+        type=parse_speed,
+        default=Speed(1.0),
         help="SITL real-time factor (default 1; 'max' as fast as possible)",
     )
     ap.add_argument(
@@ -128,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--camera-rate",
-        type=_positive,
+        type=positive_seconds,
         default=CAMERA_RATE_HZ,
         metavar="HZ",
         help=f"SITL camera frames per simulated second (default {CAMERA_RATE_HZ:g})",
@@ -141,10 +116,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--startup-timeout-s",
-        type=_positive,
+        type=positive_seconds,
         default=60.0,
         help="wall seconds each child may take to become ready (default 60)",
     )
+    ap.add_argument(
+        "--onboard", choices=("child", "remote"), default="child",
+        help="start the flight interface (`rhtl onboard`) as a child here (default), or use "
+        "one already running next to the autopilot (remote: --autopilot is then its business)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--setpoint-on-pose", action="store_true",
+        help="the onboard child computes a setpoint on each motion-capture pose",
+    )  # fmt: skip
     ap.add_argument("--no-plot", action="store_true", help="skip DIR/trajectory.png")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
@@ -157,7 +141,7 @@ class RunArgs:
     autopilot: str | None
     mocap: str | None
     duration_s: float
-    speed: str
+    speed: Speed
     record: Path
     heuristic: str
     seed: int | None
@@ -172,6 +156,8 @@ class RunArgs:
     quiet: bool
     camera: tuple[str, ...] = ()  # `rhtl camera` options, real flights only
     gcs: str | None = None  # the SITL's GCS link (with --sitl)
+    onboard: str = "child"  # child: start `rhtl onboard` here; remote: one runs elsewhere
+    setpoint_on_pose: bool = False
 
 
 def parse_args(argv: list[str]) -> RunArgs:
@@ -202,12 +188,16 @@ def parse_args(argv: list[str]) -> RunArgs:
             parse_link_url(ns.autopilot)
         except LinkUrlError as exc:
             raise UsageError(str(exc)) from None
-        if ns.speed != "1":
+        if ns.speed != Speed(1.0):
             raise UsageError("--speed is for the SITL; a real flight runs in real time")
     from rhtl.zenoh_config import ZenohEndpointError, make_config
 
-    try:
-        make_config(listen=[ns.zenoh_listen], connect=list(ns.zenoh_connect))
+    try:  # with --sitl only the syntax: the locators are chosen here (and follow security)
+        make_config(
+            listen=[ns.zenoh_listen],
+            connect=list(ns.zenoh_connect),
+            **({"security": None} if sitl else {}),
+        )
     except ZenohEndpointError as exc:
         raise UsageError(str(exc)) from None
     camera: tuple[str, ...] = ()
@@ -283,4 +273,6 @@ def parse_args(argv: list[str]) -> RunArgs:
         plot=not ns.no_plot,
         quiet=ns.quiet,
         gcs=ns.gcs,
+        onboard=ns.onboard,
+        setpoint_on_pose=ns.setpoint_on_pose,
     )

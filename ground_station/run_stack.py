@@ -4,7 +4,7 @@ Design decisions:
 
 * With ``--sitl`` the bundled SITL and the vision process run as child processes
   (:mod:`rhtl.processes`) on free loopback ports chosen here. The SITL starts with the
-  lab's parameter set (``onboard/params/px4_mocap.params``: a vehicle a lab has
+  lab's parameter set for the mission's altitude (:func:`sitl_params`: a vehicle a lab has
   configured), and sends nothing to a ground station unless ``--gcs URL`` asks for it.
   Zenoh peers do not
   route for each other, so every pair gets a direct link: the SITL listens, this process
@@ -13,8 +13,11 @@ Design decisions:
   bridge connect to it (and to ``--zenoh-connect`` peers, e.g. the vehicle's camera).
 * One zenoh session, opened here and passed down. Camera frames and clock ticks are
   downsampled by zenoh on ingress (:func:`open_ground_session`). One clock: the SITL's
-  simulated clock followed with extrapolation (:mod:`ground_station.sim_clock`), or the wall
+  simulated clock followed with extrapolation (:func:`rhtl.clock_source.follow_sim_clock`), or the wall
   clock on a real flight.
+* The flight interface is its own process (``rhtl onboard``, :func:`make_flight`), started
+  here as a child or already running on the vehicle (``--onboard remote``), and driven over
+  zenoh by :class:`rhtl.onboard_client.OnboardClient`.
 * The SITL slows down rather than bursting when it falls behind (its ``--max-lag-ms``, 50 ms
   by default), which every follower needs; the vision process runs :data:`VISION_NICE` below
   this process.
@@ -23,7 +26,6 @@ Design decisions:
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import logging
 import time
@@ -31,13 +33,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground_station.mission_runner import ObservationBuffer, PoseTracker
+from ground_station.mission_runner import ObservationBuffer
 from ground_station.run_args import RunArgs
 from rhtl import keys
+from rhtl.cli_options import Speed
 from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
 from rhtl.messages import MessageError
-from rhtl.mission import Mission
+from rhtl.onboard_client import OnboardClient, start_onboard_child
+from rhtl.pose_stream import PoseStream
 from rhtl.processes import (
     ChildError,
     ProcessSupervisor,
@@ -45,10 +49,11 @@ from rhtl.processes import (
     free_udp_port,
     rhtl_argv,
 )
+from rhtl.zenoh_config import loopback_locator
 
 log = logging.getLogger(__name__)
 
-CLOCK_MAX_WALL_HZ = 200.0  # the clock extrapolates between ticks (ground_station.sim_clock)
+CLOCK_MAX_WALL_HZ = 200.0  # the clock extrapolates between ticks (rhtl.clock)
 VISION_NICE = 10  # relative to this process
 LINK_LOST_S = 3.0
 
@@ -75,14 +80,16 @@ class Stack:
     zenoh_endpoint: str
     sitl_ready: dict[str, Any] | None
     subscribers: list[Any]
-    pose_source: Any = None  # the PoseTracker: the flight interface's pose source
+    pose_source: Any = None  # the PoseStream: the runner's and the recorder's poses
     closers: list[Any] = field(default_factory=list)
+    onboard_connect: list[str] = field(default_factory=list)  # what `rhtl onboard` connects to
+    onboard_listen: str | None = None  # where it listens (real flights: the sensors reach it)
 
 
 def open_ground_session(
     listen: list[str],
     connect: list[str],
-    speed: str,
+    speed: Speed,
     frame_every: int,
     camera_rate_hz: float = 30.0,
 ) -> Any:
@@ -95,7 +102,7 @@ def open_ground_session(
 
     from rhtl.zenoh_config import make_config
 
-    factor = 20.0 if speed == "max" else float(speed)
+    factor = speed.planning_factor
     frame_hz = camera_rate_hz / max(frame_every, 1) * factor
     conf = make_config(listen=listen, connect=connect)
     rules = [
@@ -108,18 +115,29 @@ def open_ground_session(
     return zenoh.open(conf)
 
 
+def sitl_params(mission_path: Path, run_dir: Path) -> Path:
+    """The SITL's parameter set: the lab's (:mod:`onboard.param_sets`) for this mission's
+    altitude, as ``rhtl preflight --fix --mission`` leaves a real vehicle, so the onboard
+    process's preflight check passes for any mission altitude."""
+    from onboard.param_sets import LabContext, Px4Dialect, render
+    from rhtl.mission import load_mission
+
+    altitude_m = load_mission(mission_path).vehicle.altitude_m
+    path = run_dir / "px4_mocap.params"  # the lab set, rendered for this mission
+    path.write_text(render(Px4Dialect(), LabContext(altitude_m=altitude_m)), encoding="utf-8")
+    return path
+
+
 def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> Stack:
     """Start the SITL (or the bridge), open the session, follow the clock, start vision."""
     ready: dict[str, Any] | None = None
     if args.sitl:
         zport, mport = free_tcp_port(), free_udp_port()
-        endpoint = f"tcp/127.0.0.1:{zport}"
-        from onboard.param_sets import param_file
-
+        endpoint = loopback_locator(zport)
         argv = [
             str(mission_path),
             "--params",
-            str(param_file("px4")),
+            str(sitl_params(mission_path, args.record)),
             "--gcs",
             args.gcs or "none",
             "--mavlink",
@@ -127,7 +145,7 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
             "--zenoh-listen",
             endpoint,
             "--speed",
-            args.speed,
+            str(args.speed),
             "--camera-rate",
             f"{args.camera_rate_hz:g}",
         ]
@@ -141,7 +159,7 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
         autopilot_url = f"udpin://127.0.0.1:{mport}"
         # zenoh peers do not route for each other: every pair needs a direct link, so we
         # listen too and the vision process connects to both of us
-        own = f"tcp/127.0.0.1:{free_tcp_port()}"
+        own = loopback_locator(free_tcp_port())
         session = open_ground_session(
             listen=[own],
             connect=[endpoint],
@@ -150,22 +168,28 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
             camera_rate_hz=args.camera_rate_hz,
         )
         vision_connect = [endpoint, own]
+        onboard_connect = [endpoint, own]
+        onboard_listen = None
     else:
         endpoint = _connect_locator(args.zenoh_listen)
         autopilot_url = str(args.autopilot)
         session = open_ground_session(
             listen=[args.zenoh_listen],
             connect=list(args.zenoh_connect),
-            speed="1",
+            speed=Speed(1.0),
             frame_every=args.frame_every,
             camera_rate_hz=args.camera_rate_hz,
         )
         vision_connect = [endpoint, *args.zenoh_connect]
-    vision_listen = f"tcp/127.0.0.1:{free_tcp_port()}"
+        onboard_connect = [endpoint, *args.zenoh_connect]
+        onboard_listen = loopback_locator(free_tcp_port()) if args.onboard == "child" else None
+    vision_listen = loopback_locator(free_tcp_port())
     # real-flight sensor children (mocap bridge, camera) reach us, the vision process and the
     # remote peers directly: zenoh peers do not route for each other
-    sensor_connect = [endpoint, *args.zenoh_connect] + (
-        [vision_listen] if args.vision_process else []
+    sensor_connect = (
+        [endpoint, *args.zenoh_connect]
+        + ([vision_listen] if args.vision_process else [])
+        + ([onboard_listen] if onboard_listen else [])
     )
     if not args.sitl and args.mocap and args.mocap != "zenoh":
         sup.start(
@@ -218,44 +242,49 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
         zenoh_endpoint=endpoint,
         sitl_ready=ready,
         subscribers=subscribers,
+        onboard_connect=onboard_connect,
+        onboard_listen=onboard_listen,
     )
+
+
+def onboard_argv(mission_path: Path, stack: Stack, args: RunArgs, run_dir: Path) -> list[str]:
+    """The command line of the ``rhtl onboard`` child: the autopilot, the zenoh peers, the
+    clock, the run's ``flight.tlog``. Link loss after three missed 1 Hz heartbeats (MAVSDK's
+    timeout) rather than one and a half: a single late heartbeat must not land a mission."""
+    argv = [str(mission_path), "--autopilot", stack.autopilot_url,
+            "--tlog", str(run_dir / "flight.tlog"), "--link-lost-s", f"{LINK_LOST_S:g}",
+            "--startup-timeout-s", f"{args.startup_timeout_s:g}"]  # fmt: skip
+    argv += [a for ep in stack.onboard_connect for a in ("--zenoh-connect", ep)]
+    if stack.onboard_listen:
+        argv += ["--zenoh-listen", stack.onboard_listen]
+    if args.sitl:
+        argv.append("--sim-clock")
+    if args.signing_key:
+        argv += ["--signing-key", args.signing_key]
+    if args.setpoint_on_pose:
+        argv.append("--setpoint-on-pose")
+    return argv
 
 
 def make_flight(
-    mission: Mission, stack: Stack, args: RunArgs, run_dir: Path, poses: PoseTracker
-) -> Any:
-    """The flight interface over the MAVLink backend (issue 5's API)."""
-    from onboard.flight_interface import FlightInterface
-    from onboard.mavlink_backend import MavlinkBackend
-    from onboard.safety import DEFAULT_LIMITS
-
-    backend = MavlinkBackend(
-        stack.autopilot_url,
-        stack.clock,
-        signing_key=args.signing_key,
-        tlog_path=str(run_dir / "flight.tlog"),
-    )
-    backend.connect()
-    stack.closers.append(backend.close)
-    # link loss after three missed 1 Hz heartbeats (MAVSDK's timeout) rather than one and a
-    # half: a single late heartbeat must not land a mission; the motion-capture limits stay
-    limits = dataclasses.replace(
-        DEFAULT_LIMITS, link_lost_s=max(DEFAULT_LIMITS.link_lost_s, LINK_LOST_S)
-    )
-    return FlightInterface(
-        backend,
-        mission.grid,
-        mission.vehicle.altitude_m,
-        stack.clock,
-        stack.pose_source,
-        session=stack.session,
-        limits=limits,
-    )
+    mission_path: Path, stack: Stack, args: RunArgs, run_dir: Path, sup: ProcessSupervisor
+) -> OnboardClient:
+    """The flight interface: ``rhtl onboard`` started as a child (``--onboard child``, the
+    default) or one already running elsewhere (``--onboard remote``), and the client that
+    drives it. A child that exits is an onboard process lost."""
+    check_alive = None
+    if args.onboard == "child":
+        argv = onboard_argv(mission_path, stack, args, run_dir)
+        check_alive = start_onboard_child(sup, argv, args.startup_timeout_s)
+    client = OnboardClient(stack.session, stack.clock, check_alive=check_alive)
+    stack.closers.append(client.close)
+    client.wait_ready(args.startup_timeout_s)
+    return client
 
 
 def wait_inputs(
     sup: ProcessSupervisor,
-    poses: PoseTracker,
+    poses: PoseStream,
     observations: ObservationBuffer,
     timeout_s: float,
     need_vision: bool,
@@ -280,7 +309,7 @@ def wait_inputs(
 
 
 def subscribe_inputs(
-    stack: Stack, poses: PoseTracker, observations: ObservationBuffer, floor: list[Any]
+    stack: Stack, poses: PoseStream, observations: ObservationBuffer, floor: list[Any]
 ) -> None:
     from rhtl.messages import FloorTruth
 

@@ -15,24 +15,50 @@ FLU (x forward, y left, z up) into ENU (``quat_enu_flu_wxyz``).
 from __future__ import annotations
 
 import json
+import logging
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+
+from rhtl.errors import RhtlError
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-class MessageError(ValueError):
+class MessageError(RhtlError, ValueError):
     """Bytes that are not the expected message."""
+
+
+T = TypeVar("T")
+
+
+def decode_sample(
+    sample: Any, from_bytes: Callable[[bytes], T], what: str, logger: logging.Logger
+) -> T | None:
+    """A zenoh sample's payload decoded by ``from_bytes``, or None (logged at warning,
+    naming ``what``) for bytes that are not that message: input from the network is
+    hostile, and a subscriber callback must never raise."""
+    try:
+        return from_bytes(sample.payload.to_bytes())
+    except MessageError as exc:
+        logger.warning("bad %s: %s", what, exc)
+        return None
+
+
+WIRE_VERSION = 1  # the byte after the magic; another version is refused, not misread
 
 
 def _unpack(fmt: struct.Struct, magic: bytes, data: bytes, what: str) -> tuple[Any, ...]:
     if len(data) < fmt.size or data[:4] != magic:
         raise MessageError(f"not a {what} message ({len(data)} bytes)")
-    return fmt.unpack_from(data)
+    fields = fmt.unpack_from(data)
+    if fields[1] != WIRE_VERSION:
+        raise MessageError(f"{what} message of version {fields[1]}: expected {WIRE_VERSION}")
+    return fields
 
 
 # ----------------------------------------------------------------------------- pose
@@ -50,7 +76,9 @@ class MocapPose:
     seq: int = 0
 
     def to_bytes(self) -> bytes:
-        return _POSE.pack(b"RPOS", 1, self.seq, self.t_s, *self.pos_enu_m, *self.quat_enu_flu_wxyz)
+        return _POSE.pack(
+            b"RPOS", WIRE_VERSION, self.seq, self.t_s, *self.pos_enu_m, *self.quat_enu_flu_wxyz
+        )
 
     @classmethod
     def from_bytes(cls, data: bytes) -> MocapPose:
@@ -72,7 +100,7 @@ class ClockTick:
     speed: float = 1.0
 
     def to_bytes(self) -> bytes:
-        return _CLOCK.pack(b"RCLK", 1, self.t_s, self.speed)
+        return _CLOCK.pack(b"RCLK", WIRE_VERSION, self.t_s, self.speed)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> ClockTick:
@@ -117,7 +145,7 @@ class CameraFrame:
                 f"frame shape {img.shape} does not match intrinsics {k.width}x{k.height}"
             )
         head = _FRAME.pack(
-            b"RFRM", 1, self.seq, self.t_s, k.width, k.height, k.fx, k.fy, k.cx, k.cy
+            b"RFRM", WIRE_VERSION, self.seq, self.t_s, k.width, k.height, k.fx, k.fy, k.cx, k.cy
         )
         return head + img.tobytes()
 
