@@ -34,6 +34,7 @@ from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from ground_station.errors import GroundStationError
 from ground_station.foxglove_scene import VEHICLE_FRAME, TimeBase
 from ground_station.recording import (
     CAMERA_TOPIC,
@@ -51,7 +52,7 @@ from ground_station.recording import (
 from rhtl.messages import FloorTruth, MessageError, MocapPose, Observation
 
 
-class RecordingError(ValueError):
+class RecordingError(GroundStationError, ValueError):
     """A recording that cannot be read; ``str()`` is a one-line message."""
 
 
