@@ -43,7 +43,7 @@ def recorded_setpoint_period_ms(run_dir: Path) -> dict | None:
     recorded in run.mcap): the same figure for a flight interface in ``rhtl run``'s process
     (before issue 12) and in its own (after)."""
     try:
-        from ground_station.recording import read_recording
+        from ground_station.recording_reader import read_recording
 
         ts = [float(sp["t_s"]) for sp in read_recording(run_dir).setpoints if "t_s" in sp]
     except Exception as exc:  # a benchmark figure, never a failure of the run

@@ -28,13 +28,14 @@ import time
 
 from ground_station.grid_world import GridWorld, TimedTriggerError
 from ground_station.planner.controller import HEURISTICS, RecedingHorizonController, Unsatisfiable
+from rhtl.cli_usage import OneLineParser
 from rhtl.mission import MissionError, load_mission
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_NO_PROGRESS = 0, 2, 3, 4
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="rhtl plan", description="Run the receding-horizon planner on the grid (no physics)."
     )
     p.add_argument("mission", help="mission TOML file")
@@ -75,6 +76,13 @@ def main(argv: list[str]) -> int:
     if args.steps < 1:
         _err(f"--steps: expected a positive integer, got {args.steps}")
         return EXIT_BAD_INPUT
+    if args.plot:
+        from rhtl.cli_usage import unwritable
+
+        why = unwritable(args.plot)
+        if why:
+            _err(f"--plot {args.plot}: {why}")
+            return EXIT_BAD_INPUT
     if args.step_s is not None and not args.step_s > 0:
         _err(f"--step-s: expected a positive number of seconds, got {args.step_s}")
         return EXIT_BAD_INPUT
@@ -90,6 +98,9 @@ def main(argv: list[str]) -> int:
         ctl = RecedingHorizonController(mission, heuristic=args.heuristic)
     except (LtlSyntaxError, NotCoSafeError) as exc:
         _err(f"{mission.source}: [spec].global: {exc}".replace("\n", " "))
+        return EXIT_BAD_INPUT
+    except MissionError as exc:  # e.g. a misspelt proposition
+        _err(str(exc))
         return EXIT_BAD_INPUT
     except Unsatisfiable as exc:
         _err(str(exc))

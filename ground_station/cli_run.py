@@ -15,7 +15,12 @@ Design decisions:
   (a child exiting, the autopilot refusing) lands if it can and exits 1; Ctrl-C or SIGTERM
   lands, stops the children and exits 130. In every case the recording, ``summary.json``
   and the figure are written for what was flown.
-* Progress goes to stderr, one line a decision; stdout gets the summary JSON at the end.
+* Progress goes to stderr (:mod:`ground_station.run_console`: a live status block on a
+  terminal, plain lines otherwise) and ends with a short human summary; the JSON is in
+  ``summary.json``, rewritten every two seconds while flying with status ``running``
+  (:mod:`ground_station.summary_file`), and on stdout only with ``--json``.
+* ``--live [PORT]`` serves the recording's channels over Foxglove's WebSocket protocol
+  while flying (the recorder's second sink); the port is tried before anything starts.
 * Keeping time at ``--speed 5`` on a small machine: zenoh downsamples camera frames and
   clock ticks on ingress (:func:`~ground_station.run_stack.open_ground_session`), the clock extrapolates between ticks
   (:func:`rhtl.clock_source.follow_sim_clock`), the SITL's pacer slows down instead of bursting
@@ -40,6 +45,7 @@ from ground_station.cli_replay import planner_fingerprint
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
+from ground_station.run_console import RunConsole, summary_lines
 from ground_station.run_stack import (
     Stack,
     make_flight,
@@ -54,6 +60,7 @@ from ground_station.run_summary import (
     build_summary,
     percentiles_ms,
 )
+from ground_station.summary_file import RUNNING, SUMMARY_NAME, PeriodicSummary, write_summary
 from rhtl.mission import (
     Mission,
     MissionError,
@@ -104,7 +111,10 @@ def main(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return EXIT_UNSAT
-    except (MissionError, ValueError) as exc:
+    except MissionError as exc:  # e.g. a misspelt proposition: names the file itself
+        print(f"rhtl run: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ValueError as exc:
         print(f"rhtl run: {mission.source}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
@@ -115,6 +125,14 @@ def main(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
+    if args.live_port is not None:
+        from ground_station.replay_live import check_port
+
+        try:
+            check_port(args.live_port)
+        except OSError as exc:
+            print(f"rhtl run: --live {args.live_port}: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     return fly(args, mission, controller)
 
 
@@ -129,7 +147,9 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     _raise_priority()
     run_dir = args.record
     wall0 = time.monotonic()
-    progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    console = None if args.quiet else RunConsole(sys.stderr)
+    progress = None if console is None else (lambda line: print(line, file=sys.stderr, flush=True))
+    periodic: PeriodicSummary | None = None
     result = RunResult()
     poses = PoseStream(keep=1)  # replaced once the clock exists
     recorder: RunRecorder | None = None
@@ -142,13 +162,33 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     try:
         with terminate_on_sigterm():
             try:
+                if console is not None:
+                    console.phase("starting", "SITL, vision" if args.sitl else "bridge, vision")
                 stack = start_stack(args, args.mission_path, sup)
+                if console is not None:
+                    console.phase("connecting", "waiting for motion capture and vision")
+                    stack.subscribers += [
+                        stack.session.declare_subscriber(key, cb)
+                        for key, cb in console.zenoh_listeners().items()
+                    ]
                 poses = PoseStream(
                     stack.clock, keep=200_000, restamp_clock=None if args.sitl else stack.clock
                 )
                 observations = ObservationBuffer(restamp_clock=None if args.sitl else stack.clock)
                 (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
-                recorder = RunRecorder(run_dir / RECORDING_NAME, stack.clock)
+                recorder = RunRecorder(
+                    run_dir / RECORDING_NAME, stack.clock, mission=mission, live_port=args.live_port
+                )
+                if progress is not None and args.live_port is not None:
+                    progress(f"rhtl run: Foxglove live on ws://127.0.0.1:{recorder.live_port}")
+                # from here on a killed run leaves a summary that says "running", never "ok"
+                # (the closure reads result and flight as they are rebound below)
+                periodic = PeriodicSummary(
+                    run_dir / SUMMARY_NAME,
+                    lambda: _running_summary(
+                        args, mission, result, poses, floor, flight, wall0, stack
+                    ),
+                ).start()
                 recorder.attach(MISSION_ATTACHMENT, args.mission_path.read_bytes())
                 recorder.add_metadata(
                     "run",
@@ -187,8 +227,8 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     observations,
                     stack.clock,
                     duration_s=args.duration_s,
-                    on_decision=_decision_sink(recorder, stack.session),
-                    progress=progress,
+                    on_decision=_decision_sink(recorder, stack.session, console),
+                    progress=None if console is not None else progress,
                 )
                 result = runner.result
                 runner.run()
@@ -206,6 +246,10 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 exit_code = EXIT_FAILED
                 print(f"rhtl run: {result.reason}", file=sys.stderr)
     finally:
+        if periodic is not None:
+            periodic.stop()
+        if console is not None:
+            console.close()
         sim_s = stack.clock.now_s() if stack is not None else 0.0
         _close_quietly(flight)
         stats = sitl_stats(stack.session) if stack is not None and args.sitl else None
@@ -229,15 +273,20 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     summary = _summarise(args, mission, result, poses, floor, flight, wall0, sim_s)
     if stats is not None:
         summary["sitl"] = stats
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if recorder is not None:  # what the recorder refused (did not decode) or failed to write
+        summary["recorder"] = {
+            "rejected": dict(recorder.rejected),
+            "errors": recorder.errors,
+            "flushes": recorder.flushes,
+        }
+    write_summary(run_dir / SUMMARY_NAME, summary)
     if args.plot and result.visited:
         _plot(mission, result, poses, run_dir)
-    print(json.dumps(summary))
+    if args.json:
+        print(json.dumps(summary))
     if progress is not None:
-        progress(
-            f"rhtl run: {result.status}; {len(summary['served'])} requests served, "
-            f"{len(summary['violations'])} violations; recorded to {run_dir}/"
-        )
+        for line in summary_lines(summary, str(run_dir)):
+            progress(line)
     return exit_code
 
 
@@ -252,12 +301,38 @@ def _raise_priority() -> None:
         log.info("running at normal priority (%s)", exc)
 
 
-def _decision_sink(recorder: RunRecorder, session: Any):
-    """Decisions go to the recording; the flight interface gets its typed command from the
-    :class:`rhtl.onboard_client.OnboardClient` on :func:`rhtl.keys.planner_decision`."""
+def _running_summary(
+    args: RunArgs,
+    mission: Mission,
+    result: RunResult,
+    poses: PoseStream,
+    floor: list[Any],
+    flight: Any,
+    wall0: float,
+    stack: Stack,
+) -> dict[str, Any]:
+    """The summary of the flight so far; never "ok" (the run has not ended). Safety is not
+    judged here: ``track_safety`` over a whole flight's track costs ~0.35 s of CPU (18 000
+    poses), taken from the setpoint and motion-capture threads every period; it is judged
+    once, at the end (``violations`` and ``min_distance_to_avoid_m`` are null until then)."""
+    no_track = PoseStream(stack.clock, keep=1)
+    doc = _summarise(args, mission, result, no_track, [], flight, wall0, stack.clock.now_s())
+    doc["status"] = RUNNING
+    doc["reason"] = "the run has not ended (if it is not running, it was killed here)"
+    doc["violations"] = doc["min_distance_to_avoid_m"] = None
+    doc["poses"] = len(poses.track)
+    return doc
+
+
+def _decision_sink(recorder: RunRecorder, session: Any, console: RunConsole | None = None):
+    """Decisions go to the recording and the terminal; the flight interface gets its typed
+    command from the :class:`rhtl.onboard_client.OnboardClient` on
+    :func:`rhtl.keys.planner_decision`."""
 
     def sink(doc: dict[str, Any]) -> None:
         recorder.write_decision(doc)
+        if console is not None:
+            console.decision(doc)
 
     return sink
 

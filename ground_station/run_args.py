@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ground_station.errors import GroundStationError
-from rhtl.cli_options import Speed, parse_speed, positive_seconds
+from rhtl.cli_options import Speed, parse_speed, positive_seconds, tcp_port
+from rhtl.cli_usage import OneLineParser
 
 CAMERA_RATE_HZ = (
     30.0  # the SITL's default; a real camera at another rate only changes the recorded rate
@@ -26,8 +27,11 @@ class UsageError(GroundStationError, ValueError):
     """A bad command line; ``str()`` is the one-line message."""
 
 
+LIVE_PORT = 8765  # Foxglove's default WebSocket port
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="rhtl run", description="Fly a whole mission end to end (SITL or real)."
     )
     ap.add_argument("mission", type=Path, help="mission TOML file")
@@ -130,6 +134,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="the onboard child computes a setpoint on each motion-capture pose",
     )  # fmt: skip
     ap.add_argument("--no-plot", action="store_true", help="skip DIR/trajectory.png")
+    ap.add_argument(
+        "--live",
+        nargs="?",
+        type=tcp_port,
+        const=LIVE_PORT,
+        metavar="PORT",
+        help=f"serve the run over Foxglove WebSocket while flying (default port {LIVE_PORT})",
+    )
+    ap.add_argument("--json", action="store_true", help="also print summary.json on stdout")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
 
@@ -156,6 +169,8 @@ class RunArgs:
     quiet: bool
     camera: tuple[str, ...] = ()  # `rhtl camera` options, real flights only
     gcs: str | None = None  # the SITL's GCS link (with --sitl)
+    live_port: int | None = None  # Foxglove WebSocket (--live)
+    json: bool = False  # print the summary on stdout (--json)
     onboard: str = "child"  # child: start `rhtl onboard` here; remote: one runs elsewhere
     setpoint_on_pose: bool = False
 
@@ -273,6 +288,8 @@ def parse_args(argv: list[str]) -> RunArgs:
         plot=not ns.no_plot,
         quiet=ns.quiet,
         gcs=ns.gcs,
+        live_port=ns.live,
+        json=ns.json,
         onboard=ns.onboard,
         setpoint_on_pose=ns.setpoint_on_pose,
     )

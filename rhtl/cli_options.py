@@ -67,6 +67,17 @@ def positive_number(text: str) -> float:
     return _positive(text, "number")
 
 
+def tcp_port(text: str) -> int:
+    """A TCP port 0-65535 (0: any free one)."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 0-65535, got {text!r}")
+    return v
+
+
 def add_zenoh_options(
     p: argparse.ArgumentParser, listen_help: str | None = None, connect_help: str | None = None
 ) -> None:

@@ -52,6 +52,7 @@ import numpy as np
 from rhtl import keys
 from rhtl.camera_model import CameraModel
 from rhtl.cli_options import add_vehicle_option, add_zenoh_options
+from rhtl.cli_usage import OneLineParser
 from rhtl.clock import Clock, EpochClock
 from rhtl.messages import CameraFrame, CameraIntrinsics
 from vision.errors import VisionError
@@ -236,9 +237,7 @@ def load_calibration(text: str) -> CameraModel:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="rhtl camera", description="Publish a real downward camera on zenoh."
-    )
+    p = OneLineParser(prog="rhtl camera", description="Publish a real downward camera on zenoh.")
     p.add_argument(
         "--source",
         default="0",

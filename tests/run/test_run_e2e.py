@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.recording import read_recording
+from ground_station.recording_reader import read_recording
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER = REPO / "missions" / "paper.toml"
@@ -76,6 +76,7 @@ def paper_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subproces
             str(run_dir),
             "--seed",
             "1",
+            "--json",
         ),
         capture_output=True,
         text=True,
@@ -106,12 +107,15 @@ def test_paper_mission_end_to_end(paper_run) -> None:
     # the record: MCAP with every channel, a tlog, the figure
     rec = read_recording(run_dir)
     for channel in (
-        "rhtl/quad/mocap/pose",
-        "rhtl/quad/vision/observation",
-        "rhtl/quad/planner/decision",
-        "rhtl/quad/camera/frame",
-        "rhtl/quad/flight/setpoint",
-        "rhtl/sim/floor",
+        "/tf",
+        "/rhtl/quad/vision/observation",
+        "/rhtl/quad/planner/decision",
+        "/camera/image",
+        "/rhtl/quad/flight/setpoint",
+        "/rhtl/sim/floor",
+        "/scene/grid",
+        "/scene/local_plan",
+        "/scene/flown_path",
     ):
         assert rec.topics.get(channel, 0) > 0, (channel, rec.topics)
     assert len(rec.decisions) == summary["decisions"]
@@ -152,7 +156,8 @@ def test_replay_reproduces_the_flight(paper_run) -> None:
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert report["ok"] and report["reproduced"] == report["decisions"] > 50
-    assert Path(report["plot"]).is_file()
+    assert Path(report["plot"]).is_file() and Path(report["plot"]).name == "replay.png"
+    assert (run_dir / "trajectory.png").is_file()  # the flight's own figure is kept
 
 
 def _run_in_flight(run_dir: Path) -> subprocess.Popen[str]:
@@ -165,7 +170,7 @@ def _run_in_flight(run_dir: Path) -> subprocess.Popen[str]:
     )
     assert proc.stderr is not None
     for line in proc.stderr:
-        if " step    2 " in line:
+        if " step 2 " in line:
             return proc
     pytest.fail(f"rhtl run ended before flying: {proc.wait()}")
 
