@@ -235,12 +235,7 @@ class _Parser(FieldReader):
         vehicle = self.vehicle(self.table(doc, "vehicle", "[vehicle]"), grid)
         spec = self.spec(self.table(doc, "spec", "[spec]"), {n for n, _ in static})
         dynamic = self.dynamic(doc.get("dynamic", []), grid, spec, static)
-        for i, d in enumerate(dynamic):
-            if d.appear is None and d.request in spec.avoid and vehicle.start in d.cells:
-                raise self.fail(
-                    f"[[dynamic]] #{i + 1}.cells",
-                    f"the start cell {list(vehicle.start)} holds avoidance request '{d.request}' from the start",
-                )
+        self.check_start(vehicle, dynamic, spec)
         requests = [n for n, _ in static] + list(spec.avoid) + [n for n, _ in spec.service]
         reader, colors_table = self.colors_table(doc)
         colors = parse_colors(reader, colors_table, requests, grid)
@@ -258,6 +253,19 @@ class _Parser(FieldReader):
             camera=camera,
             source=self.source,
         )
+
+    def check_start(
+        self, vehicle: Vehicle, dynamic: tuple[DynamicRequest, ...], spec: Spec, who: str = ""
+    ) -> None:
+        """Refuse a start cell that holds an avoidance request from the start; ``who``
+        names the vehicle in a fleet (:mod:`rhtl.fleet`)."""
+        for i, d in enumerate(dynamic):
+            if d.appear is None and d.request in spec.avoid and vehicle.start in d.cells:
+                raise self.fail(
+                    f"[[dynamic]] #{i + 1}.cells",
+                    f"the start cell {list(vehicle.start)} holds avoidance request "
+                    f"'{d.request}' from the start{who}",
+                )
 
     def colors_table(self, doc: Mapping[str, Any]) -> tuple[FieldReader, dict]:
         """``[colors]``, or the ``[colors]`` of the file ``colors = "FILE"`` names (what

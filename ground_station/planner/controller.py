@@ -55,7 +55,7 @@ Design decisions:
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -183,22 +183,24 @@ class RecedingHorizonController:
         self._served = ServedRequests(self._service)
 
     # ------------------------------------------------------------------ online part
-    def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Decision:
-        """One iteration of Alg. 3 (lines 7-24) with the vehicle at ``cell``."""
+    def decide(
+        self, cell: Cell, sensed: Mapping[Cell, str], *, blocked: frozenset[Cell] = frozenset()
+    ) -> Decision:
+        """One iteration of Alg. 3 (lines 7-24) with the vehicle at ``cell``. ``blocked``
+        (a fleet, :mod:`~ground_station.planner.fleet_planner`): cells other vehicles hold
+        or have committed to, left out of U for this decision only (static cells too)."""
         m = self.mission
         if not m.grid.contains(cell):
             raise ValueError(f"cell {cell} is outside the {m.grid.size[0]}x{m.grid.size[1]} grid")
         as_sensed, unknown, known = self._read_window(cell, sensed)
         served, labels = self._served.visit(cell, as_sensed, known)
-        window = build_window(cell, m.vehicle.sensing, m.grid, self._qt_set, labels, unknown)
+        window = build_window(
+            cell, m.vehicle.sensing, m.grid, self._qt_set, labels, unknown, blocked
+        )
         if isinstance(self.metric, KnownMap):
             avoid_cells = [c for c, r in labels.items() if r in self._avoid]
             seen = [c for c in window.all_cells if c not in unknown]
-            if self.metric.observe(avoid_cells, seen):
-                ts = build_transition_system(m, self.metric)
-                if ts.weights != self.ts.weights:  # re-weight G only when T changed
-                    self.ts = ts
-                    self.pot = potential(self.g, ts)
+            self.learn(avoid_cells, seen)
         static = self._static_label.get(cell)
         serviced = ((static,) if static is not None else ()) + served
         g_before = self.g_cur
@@ -224,7 +226,7 @@ class RecedingHorizonController:
         d_plan, plan, g_next = best
         if plan.next_cell == g_next[0]:
             self.g_cur = g_next  # line 23
-        status, reason = self._progress(cell, g_before, labels, unknown)
+        status, reason = self._progress(cell, g_before, labels, unknown | window.blocked)
         return Decision(
             cell=cell,
             next_cell=plan.next_cell,
@@ -236,6 +238,22 @@ class RecedingHorizonController:
             g_state=format_g_state(self.g_cur),
             deferred=deferred,
         )
+
+    def learn(self, avoid_cells: Iterable[Cell], seen_cells: Iterable[Cell]) -> bool:
+        """Record a sensing in the known map (adaptive mode; the paper's metric learns
+        nothing): ``avoid_cells`` hold an avoidance request, the other ``seen_cells`` were
+        seen without one. :meth:`decide` calls it with the vehicle's own window; a fleet
+        calls it with the other vehicles' (shared observations). Re-weights G when T's
+        weights change. Returns True when some distance changed."""
+        if not isinstance(self.metric, KnownMap):
+            return False
+        if not self.metric.observe(avoid_cells, seen_cells):
+            return False
+        ts = build_transition_system(self.mission, self.metric)
+        if ts.weights != self.ts.weights:  # re-weight G only when T changed
+            self.ts = ts
+            self.pot = potential(self.g, ts)
+        return True
 
     def memory(self) -> tuple:
         """Everything :meth:`decide` depends on besides its inputs, hashable (for tests
@@ -413,7 +431,12 @@ class RecedingHorizonController:
                 return None  # a request the plan does not serve: plan afresh
         known_avoid = self.metric.avoid_cells if isinstance(self.metric, KnownMap) else frozenset()
         for pc in remaining:
-            if pc in known_avoid or pc in unknown or labels.get(pc) in self._avoid:
+            if (
+                pc in known_avoid
+                or pc in unknown
+                or pc in window.blocked
+                or labels.get(pc) in self._avoid
+            ):
                 return None
         self._commit = _Commitment(remaining, c.serves, c.g_next, c.d_plan)
         plan = LocalPlan(end_cell=remaining[-1], length=len(remaining), next_cell=remaining[0])

@@ -41,6 +41,7 @@ class Window:
     order: tuple[Cell, ...] = ()  # all_cells in a fixed order (for integer indexing)
     index: Mapping[Cell, int] = field(default_factory=dict)  # cell -> position in order
     nbrs: tuple[tuple[int, ...], ...] = ()  # facet neighbours in order south, west, north, east
+    blocked: frozenset[Cell] = frozenset()  # held by other vehicles this decision (a fleet)
 
     def contains(self, cell: Cell) -> bool:
         return cell in self.all_cells
@@ -99,10 +100,14 @@ def build_window(
     static_cells: frozenset[Cell],
     dynamic_labels: Mapping[Cell, str],
     unknown_cells: frozenset[Cell],
+    blocked_cells: frozenset[Cell] = frozenset(),
 ) -> Window:
-    """The per-step part of Alg. 1 (lines 1-3, 7 and the ring of line 11)."""
+    """The per-step part of Alg. 1 (lines 1-3, 7 and the ring of line 11). ``blocked_cells``
+    (a fleet: the cells other vehicles occupy or have committed to) are removed like unknown
+    cells, static cells among them included (:func:`build_local_system`)."""
     half, all_cells, order, index, nbrs, ring_all = _geometry(center, tuple(sensing), grid)
-    removed = (static_cells | unknown_cells) & all_cells
+    blocked = (blocked_cells & all_cells) - {center}
+    removed = (static_cells | unknown_cells | blocked) & all_cells
     free = all_cells - removed
     if center not in static_cells:
         free = free | {center}
@@ -118,17 +123,31 @@ def build_window(
         order=order,
         index=index,
         nbrs=nbrs,
+        blocked=blocked,
     )
 
 
 def build_local_system(window: Window, c_cur: Cell, c_next: Cell) -> LocalSystem:
-    """Alg. 1 for the pair ``(c_cur, c_next)`` of T states the vehicle moves between."""
+    """Alg. 1 for the pair ``(c_cur, c_next)`` of T states the vehicle moves between.
+
+    A fleet: when ``c_next`` is in the window but blocked (another vehicle is on it or
+    has committed to it), it stays out of U and the plan ends at its facet neighbours in
+    U instead of the ring: the vehicle waits at the door rather than wandering off (the
+    ring, as in line 11, only if no neighbour is in U)."""
     cells = set(window.free_cells)
-    if window.contains(c_next):
+    blocked_target = c_next in window.blocked
+    if window.contains(c_next) and not blocked_target:
         cells.add(c_next)
     if window.center == c_cur:
         cells.add(c_cur)  # line 4: the vehicle has not left c_cur yet
-    end_cells = (c_next,) if c_next in cells else window.ring
+    if c_next in cells:
+        end_cells: tuple[Cell, ...] = (c_next,)
+    elif blocked_target:
+        x, y = c_next
+        doors = [c for c in ((x, y - 1), (x - 1, y), (x, y + 1), (x + 1, y)) if c in cells]
+        end_cells = tuple(doors) if doors else window.ring
+    else:
+        end_cells = window.ring
     return LocalSystem(
         init=window.center,
         cells=frozenset(cells),
