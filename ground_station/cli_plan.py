@@ -1,6 +1,7 @@
 """``rhtl plan MISSION.toml --steps N [--heuristic adaptive|manhattan] [--seed S]
 [--step-s SECONDS] [--plot out.png]``: run the receding-horizon planner on the grid,
-without physics, and print one JSON object a step, then a status line.
+without physics, and print one JSON object a step, then a status line. A fleet file
+(``[[vehicles]]``) runs every vehicle (:mod:`ground_station.cli_plan_fleet`).
 
 Exit status: 0 ok, 2 bad input, 3 unsatisfiable global mission, 4 aborted or stuck.
 
@@ -28,7 +29,8 @@ import time
 
 from ground_station.grid_world import GridWorld, TimedTriggerError
 from ground_station.planner.controller import HEURISTICS, RecedingHorizonController, Unsatisfiable
-from rhtl.mission import MissionError, load_mission
+from rhtl.fleet import load_fleet
+from rhtl.mission import MissionError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_UNSAT, EXIT_NO_PROGRESS = 0, 2, 3, 4
 
@@ -79,7 +81,12 @@ def main(argv: list[str]) -> int:
         _err(f"--step-s: expected a positive number of seconds, got {args.step_s}")
         return EXIT_BAD_INPUT
     try:
-        mission = load_mission(args.mission)
+        fleet = load_fleet(args.mission)
+        if fleet.is_fleet:
+            from ground_station.cli_plan_fleet import plan_fleet
+
+            return plan_fleet(args, fleet)
+        mission = fleet.shared
         world = GridWorld(mission, step_s=args.step_s)
     except (MissionError, TimedTriggerError) as exc:
         _err(str(exc))

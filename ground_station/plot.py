@@ -21,6 +21,9 @@ from pathlib import Path
 from rhtl.grid import Cell
 from rhtl.mission import Mission
 
+# one colour per vehicle: dark, saturated, and far from the projector palette's light fills
+VEHICLE_COLORS = ("#1f1f7a", "#7a1f1f", "#1f5f1f", "#6a1f6a", "#5a4a00", "#00505a", "#333333")
+
 
 def _rgb01(rgb: tuple[int, int, int]) -> tuple[float, float, float]:
     return (rgb[0] / 255.0, rgb[1] / 255.0, rgb[2] / 255.0)
@@ -34,11 +37,15 @@ def plot_trajectory(
     sensed: Mapping[Cell, str] | None = None,
     title: str | None = None,
     dpi: int = 120,
+    vehicle_cells: Mapping[str, Sequence[Cell]] | None = None,
+    vehicle_tracks_enu_m: Mapping[str, Sequence[tuple[float, float]]] | None = None,
 ) -> Path:
     """Write a PNG of the grid with requests, the cell path ``cells`` (cell centres,
     dashed) and the flown ``track_enu_m`` (black). ``sensed`` maps cells to the dynamic
     requests to draw filled (e.g. everything sensed during the run); without it every
-    scheduled dynamic request is drawn as an outline. Returns the path written."""
+    scheduled dynamic request is drawn as an outline. A fleet: ``vehicle_cells`` and
+    ``vehicle_tracks_enu_m`` draw each vehicle's cell path (dashed) and flown track in its
+    own colour (:data:`VEHICLE_COLORS`, none of them a request's). Returns the path written."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch, Rectangle
@@ -106,6 +113,27 @@ def plot_trajectory(
             lw=1.6,
             label="flown track",
         )
+    names = sorted(set(vehicle_cells or {}) | set(vehicle_tracks_enu_m or {}))
+    for i, name in enumerate(names):
+        colour = VEHICLE_COLORS[i % len(VEHICLE_COLORS)]
+        vc = (vehicle_cells or {}).get(name) or ()
+        if vc:
+            pts = [grid.center_enu_m(c) for c in vc]
+            ax.plot(
+                [p[0] for p in pts],
+                [p[1] for p in pts],
+                ls="--",
+                color=colour,
+                lw=1.0,
+                alpha=0.7,
+                label=f"{name} cells",
+            )
+            ax.plot([pts[0][0]], [pts[0][1]], marker="o", color=colour, ms=7)
+        vt = (vehicle_tracks_enu_m or {}).get(name) or ()
+        if vt:
+            ax.plot(
+                [p[0] for p in vt], [p[1] for p in vt], color=colour, lw=1.6, label=f"{name} track"
+            )
     east_min, north_min, east_max, north_max = grid.extent_enu_m()
     ax.set_xlim(east_min, east_max)
     ax.set_ylim(north_min, north_max)
