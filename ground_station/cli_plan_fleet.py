@@ -109,10 +109,7 @@ def plan_fleet(args: argparse.Namespace, fleet: Fleet) -> int:
         steps = s.step + 1
         last = s
         if fd.deadlock:
-            status, reason = (
-                "deadlock",
-                f"vehicles {', '.join(fd.deadlock)} wait on each other and none can step aside",
-            )
+            status, reason = "deadlock", f"deadlock: {fd.deadlock_reason}"
         elif d.status != "ok" and status == "ok":
             status, reason = d.status, f"{s.vehicle}: {d.reason}"
     for step, where in sorted(positions.items()):

@@ -17,7 +17,9 @@ RecedingHorizonController`) with three fleet rules around it:
 * **Separation** (:mod:`~ground_station.planner.separation`): the cells other vehicles
   are on or committed to are left out of U; a vehicle with no plan because of them
   holds (waits). A deadlock (vehicles waiting on each other for ``patience`` decisions)
-  is broken by one of them stepping aside, or reported.
+  is broken by one of them stepping aside, or reported; so is a livelock: a vehicle held
+  up (waiting or giving way) for more than ``livelock`` decisions since its G last
+  reached an accepting state.
 
 The result is a :class:`FleetDecision`: the controller's decision with the fleet's
 changes (hold, step aside) applied, and what the fleet must publish (claims, releases,
@@ -48,6 +50,7 @@ from rhtl.grid import Cell
 UNKNOWN = "unknown"
 FREE = "free"
 PATIENCE = 3
+LIVELOCK = 40
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,7 @@ class FleetDecision:
     waiting_on: tuple[str, ...] = ()  # vehicles whose cells kept this one in place
     gave_way: bool = False  # stepped aside to break a deadlock
     deadlock: tuple[str, ...] = ()  # a deadlock nobody could break (reported)
+    deadlock_reason: str = ""
     claims: tuple[Key, ...] = ()  # this vehicle's live claims after the decision
     released: tuple[Key, ...] = ()
     masked: tuple[Key, ...] = ()  # left out of φ_l: another's claim, or served
@@ -79,6 +83,7 @@ class FleetPlanner:
         *,
         claim_ttl: float = 3.0,
         patience: int = PATIENCE,
+        livelock: int = LIVELOCK,
     ) -> None:
         self.fleet = fleet
         self.controllers: dict[str, RecedingHorizonController] = {
@@ -88,8 +93,11 @@ class FleetPlanner:
             v.name: Occupancy(v.vehicle.start, v.vehicle.start) for v in fleet.vehicles
         }
         self.book = ClaimBook(claim_ttl)
-        self.waits = WaitGraph(patience)
+        self.waits = WaitGraph(patience, {v.name: v.index for v in fleet.vehicles})
         self._cannot_give_way: set[str] = set()
+        self._aside: dict[str, int] = {}  # decisions a vehicle that stepped aside still holds
+        self._held_up: dict[str, int] = {}  # decisions waiting since G last reached F_G
+        self.livelock = livelock
         shared = fleet.shared
         self._service = frozenset(r for r, _ in shared.spec.service)
         self._avoid = frozenset(shared.spec.avoid)
@@ -146,20 +154,40 @@ class FleetPlanner:
             self.book.release(key, vehicle)
 
         in_window = {reserved[c] for c in window if c in reserved}
-        if d.status != "ok" and in_window:
-            names = ", ".join(sorted(in_window))
+        reach = max(m.vehicle.sensing) // 2 + 1
+        near = {
+            v for c, v in reserved.items() if max(abs(c[0] - cell[0]), abs(c[1] - cell[1])) <= reach
+        }
+        blocked_by: set[str] = set()
+        names = ", ".join(sorted(near))
+        if d.status == "aborted" and near:
+            # no plan with other vehicles about: they are in the way; wait, do not abort
+            blocked_by = near
             d = dataclasses.replace(
                 d, status="ok", next_cell=cell, reason=f"waiting for {names} ({d.reason})"
             )
+        elif d.status == "stuck" and near:
+            # going round in circles with other vehicles about: a plan (keep it), but no
+            # progress because of them: counts as waiting on them (deadlock detection)
+            blocked_by = near
+            d = dataclasses.replace(d, status="ok", reason=f"held up by {names} ({d.reason})")
+        elif d.next_cell == cell and in_window:
+            blocked_by = in_window
         if d.next_cell != cell and d.next_cell in reserved:  # pragma: no cover - guarded by U
             d = dataclasses.replace(d, next_cell=cell, reason="held: next cell taken")
-        waiting_on = tuple(sorted(in_window)) if d.next_cell == cell and in_window else ()
+        if self._aside.get(vehicle, 0) > 0:  # stepped aside: let the others pass first
+            self._aside[vehicle] -= 1
+            blocked_by = set()
+            if d.next_cell != cell:
+                d = dataclasses.replace(d, next_cell=cell, reason="giving way")
+        waiting_on = tuple(sorted(blocked_by))
         self.waits.record(vehicle, frozenset(waiting_on))
         if not waiting_on:
             self._cannot_give_way.discard(vehicle)
 
         gave_way = False
         deadlock: tuple[str, ...] = ()
+        why = ""
         members = self.waits.deadlock_of(vehicle)
         if members:
             order = [
@@ -167,6 +195,7 @@ class FleetPlanner:
             ]
             if not order:
                 deadlock = members
+                why = f"{', '.join(members)} wait on each other and none can step aside"
             elif order[0] == vehicle:
                 aside = self._step_aside(vehicle, cell, filtered, blocked, members)
                 if aside is None:
@@ -176,8 +205,20 @@ class FleetPlanner:
                         d, next_cell=aside, reason=f"stepping aside for {', '.join(members)}"
                     )
                     gave_way = True
+                    self._aside[vehicle] = self.waits.patience
                     self.waits.broken(members)
                     self._cannot_give_way -= set(members)
+        # livelock: waiting (or giving way) again and again without G reaching F_G
+        if ctl.g_cur in ctl.pot.accepting:
+            self._held_up[vehicle] = 0
+        elif waiting_on or gave_way or d.reason == "giving way":
+            self._held_up[vehicle] = self._held_up.get(vehicle, 0) + 1
+            if self._held_up[vehicle] > self.livelock and not deadlock:
+                deadlock = tuple(sorted({vehicle, *waiting_on}))
+                why = (
+                    f"{vehicle} held up {self._held_up[vehicle]} decisions by "
+                    f"{', '.join(waiting_on) or 'giving way'} since its G last reached F_G"
+                )
         self.occupancy[vehicle] = Occupancy(cell, d.next_cell)
         return FleetDecision(
             vehicle=vehicle,
@@ -186,6 +227,7 @@ class FleetPlanner:
             waiting_on=waiting_on,
             gave_way=gave_way,
             deadlock=deadlock,
+            deadlock_reason=why,
             claims=tuple(sorted(self.book.claims_of(vehicle))),
             released=tuple(sorted(set(released))),
             masked=tuple(sorted(masked)),

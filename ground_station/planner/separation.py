@@ -13,10 +13,13 @@ Design decisions (docs/architecture.md, "A fleet", says why this excludes collis
 * **Deadlock** is a set of vehicles, each waiting for ``patience`` decisions in a row on
   others of the set (a closed set of the wait-for graph: none of them moves, and none
   waits on a vehicle outside the set that could move away). It is broken by the member
-  first in a rotating order (so no vehicle always gives way) stepping aside: to a
-  neighbour cell that nobody holds, is not a static cell (the static word is untouched),
-  nor a known avoidance, unknown or claimed cell, farthest from the others of the set.
-  If no member can step aside the deadlock is reported, never hidden.
+  of lowest priority (last in the fleet file; a fixed order, so the same vehicle keeps
+  backing off in a corridor instead of two taking turns forever) stepping aside: to a
+  neighbour cell that nobody holds, is not a state of its T (the static word is
+  untouched), nor a known avoidance, unknown or claimed cell, farthest from the others
+  of the set, and then holds there for ``patience`` decisions so the others pass (without
+  the hold it steps straight back into the way). If no member can step aside the
+  deadlock is reported, never hidden.
 * Pure: no clocks, no I/O.
 """
 
@@ -58,13 +61,14 @@ def neighbours(cell: Cell) -> tuple[Cell, ...]:
 class WaitGraph:
     """Who has been waiting on whom, and for how many decisions in a row."""
 
-    def __init__(self, patience: int) -> None:
+    def __init__(self, patience: int, priority: Mapping[str, int]) -> None:
+        """``priority``: vehicle -> rank, lower first (the fleet file's order)."""
         if patience < 1:
             raise ValueError(f"patience must be >= 1, got {patience}")
         self.patience = patience
+        self.priority = dict(priority)
         self._count: dict[str, int] = {}
         self._on: dict[str, frozenset[str]] = {}
-        self._turn = 0  # rotates who gives way
 
     def record(self, vehicle: str, waiting_on: frozenset[str]) -> None:
         """``vehicle`` decided: waiting on ``waiting_on`` (empty: it moved or is free)."""
@@ -96,12 +100,10 @@ class WaitGraph:
         return tuple(sorted(members)) if len(members) > 1 else ()
 
     def give_way_order(self, members: tuple[str, ...]) -> tuple[str, ...]:
-        """``members`` rotated by how many deadlocks were broken so far."""
-        k = self._turn % len(members)
-        return members[k:] + members[:k]
+        """``members``, lowest priority first: who steps aside first."""
+        return tuple(sorted(members, key=lambda v: (-self.priority.get(v, 0), v)))
 
     def broken(self, members: tuple[str, ...]) -> None:
-        self._turn += 1
         for m in members:
             self._count.pop(m, None)
             self._on.pop(m, None)
