@@ -139,6 +139,7 @@ class RecedingHorizonController:
         to_buchi: Callable[[str], Buchi] | None = None,
         to_dfa: Callable[[str], Dfa] | None = None,
         stuck_repeats: int = STUCK_REPEATS,
+        no_reentry: bool = False,
     ) -> None:
         if heuristic not in HEURISTICS:
             raise ValueError(f"heuristic must be one of {HEURISTICS}, got {heuristic!r}")
@@ -149,6 +150,11 @@ class RecedingHorizonController:
         self.mission = mission
         self.heuristic = heuristic
         self.stuck_repeats = stuck_repeats
+        # T's self-loops model *staying* on a static cell; a vehicle that has left it and
+        # came back would put the request in the word twice (p, ¬p, p), which is not the
+        # stutter the Büchi automaton read. One vehicle almost never does that; a fleet
+        # (waiting, stepping aside) does, so its planners refuse it
+        self.no_reentry = no_reentry
         self._count_local_length = heuristic == "adaptive"
         self._defers = heuristic == "adaptive"  # the paper aborts instead (line 22)
         self._static_label = mission.static_label
@@ -321,6 +327,8 @@ class RecedingHorizonController:
             c_next = g_next[0]
             if f == INF or (c_cur, c_next) not in self.ts.weights:
                 continue
+            if self.no_reentry and c_next == c_cur and window.center != c_cur:
+                continue  # left c_cur: its self-loop means staying, not coming back
             if c_next not in best_for_cell:
                 variant = c_next if window.contains(c_next) else None
                 plans = plans_by_variant.get(variant)
@@ -328,6 +336,8 @@ class RecedingHorizonController:
                     u = build_local_system(window, c_cur, c_next)
                     plans = list(search_local_product(u, tables).values())
                     plans_by_variant[variant] = plans
+                if self.no_reentry and c_next == c_cur:
+                    plans = [p for p in plans if p.next_cell == c_cur]  # stay, never go and return
                 dists = self.metric.distances([p.end_cell for p in plans], c_next)
                 if self._count_local_length:
                     cands = [
@@ -419,6 +429,8 @@ class RecedingHorizonController:
             return None
         if c.g_next not in self.g.successors[self.g_cur] or self.pot.fd[c.g_next] == INF:
             return None
+        if self.no_reentry and c.g_next[0] == self.g_cur[0]:
+            return None  # a plan back to the cell it is leaving (see __init__)
         remaining = c.path[1:]
         on_path = set(remaining)
         pending = {(pc, r) for pc, r in c.serves if pc in on_path}

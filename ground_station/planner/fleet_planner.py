@@ -87,7 +87,8 @@ class FleetPlanner:
     ) -> None:
         self.fleet = fleet
         self.controllers: dict[str, RecedingHorizonController] = {
-            v.name: RecedingHorizonController(v.mission, heuristic) for v in fleet.vehicles
+            v.name: RecedingHorizonController(v.mission, heuristic, no_reentry=True)
+            for v in fleet.vehicles
         }
         self.occupancy: dict[str, Occupancy] = {
             v.name: Occupancy(v.vehicle.start, v.vehicle.start) for v in fleet.vehicles
@@ -97,6 +98,7 @@ class FleetPlanner:
         self._cannot_give_way: set[str] = set()
         self._aside: dict[str, int] = {}  # decisions a vehicle that stepped aside still holds
         self._held_up: dict[str, int] = {}  # decisions waiting since G last reached F_G
+        self._yields: dict[str, int] = {}  # times stepped aside since G last reached F_G
         self.livelock = livelock
         shared = fleet.shared
         self._service = frozenset(r for r, _ in shared.spec.service)
@@ -153,7 +155,6 @@ class FleetPlanner:
         for key in released:
             self.book.release(key, vehicle)
 
-        in_window = {reserved[c] for c in window if c in reserved}
         reach = max(m.vehicle.sensing) // 2 + 1
         near = {
             v for c, v in reserved.items() if max(abs(c[0] - cell[0]), abs(c[1] - cell[1])) <= reach
@@ -171,8 +172,8 @@ class FleetPlanner:
             # progress because of them: counts as waiting on them (deadlock detection)
             blocked_by = near
             d = dataclasses.replace(d, status="ok", reason=f"held up by {names} ({d.reason})")
-        elif d.next_cell == cell and in_window:
-            blocked_by = in_window
+        elif d.next_cell == cell and (adjacent := self._adjacent(reserved, cell)):
+            blocked_by = adjacent  # held with others next to it: waiting on them
         if d.next_cell != cell and d.next_cell in reserved:  # pragma: no cover - guarded by U
             d = dataclasses.replace(d, next_cell=cell, reason="held: next cell taken")
         if self._aside.get(vehicle, 0) > 0:  # stepped aside: let the others pass first
@@ -191,7 +192,9 @@ class FleetPlanner:
         members = self.waits.deadlock_of(vehicle)
         if members:
             order = [
-                v for v in self.waits.give_way_order(members) if v not in self._cannot_give_way
+                v
+                for v in self.waits.give_way_order(members, self._give_way_key)
+                if v not in self._cannot_give_way
             ]
             if not order:
                 deadlock = members
@@ -205,12 +208,14 @@ class FleetPlanner:
                         d, next_cell=aside, reason=f"stepping aside for {', '.join(members)}"
                     )
                     gave_way = True
+                    self._yields[vehicle] = self._yields.get(vehicle, 0) + 1
                     self._aside[vehicle] = self.waits.patience
                     self.waits.broken(members)
                     self._cannot_give_way -= set(members)
         # livelock: waiting (or giving way) again and again without G reaching F_G
         if ctl.g_cur in ctl.pot.accepting:
             self._held_up[vehicle] = 0
+            self._yields.pop(vehicle, None)
         elif waiting_on or gave_way or d.reason == "giving way":
             self._held_up[vehicle] = self._held_up.get(vehicle, 0) + 1
             if self._held_up[vehicle] > self.livelock and not deadlock:
@@ -236,6 +241,19 @@ class FleetPlanner:
         )
 
     # ------------------------------------------------------------------ internals
+    @staticmethod
+    def _adjacent(reserved: Mapping[Cell, str], cell: Cell) -> set[str]:
+        """The vehicles holding one of the eight cells around ``cell``."""
+        x, y = cell
+        return {v for c, v in reserved.items() if max(abs(c[0] - x), abs(c[1] - y)) == 1}
+
+    def _give_way_key(self, vehicle: str) -> tuple[int, int]:
+        """Who steps aside first: not a vehicle on a static cell (the others are waiting
+        for it to leave), then the one that gave way least since its last accepting
+        state (so a crowd at a door does not send the same vehicle off every time)."""
+        on_static = self.occupancy[vehicle].cell in self._static_cells
+        return (int(on_static), self._yields.get(vehicle, 0))
+
     def _share(self, vehicle: str, shown: Mapping[Cell, str]) -> None:
         avoid = [c for c, r in shown.items() if r in self._avoid]
         seen = [c for c, r in shown.items() if r != UNKNOWN]

@@ -13,8 +13,9 @@ Design decisions (docs/architecture.md, "A fleet", says why this excludes collis
 * **Deadlock** is a set of vehicles, each waiting for ``patience`` decisions in a row on
   others of the set (a closed set of the wait-for graph: none of them moves, and none
   waits on a vehicle outside the set that could move away). It is broken by the member
-  of lowest priority (last in the fleet file; a fixed order, so the same vehicle keeps
-  backing off in a corridor instead of two taking turns forever) stepping aside: to a
+  that is not on a static cell (the others wait for that one to leave), has given way
+  least since its G last reached an accepting state, and has the lowest priority (last
+  in the fleet file) stepping aside: to a
   neighbour cell that nobody holds, is not a state of its T (the static word is
   untouched), nor a known avoidance, unknown or claimed cell, farthest from the others
   of the set, and then holds there for ``patience`` decisions so the others pass (without
@@ -99,9 +100,12 @@ class WaitGraph:
                     frontier.append(w)
         return tuple(sorted(members)) if len(members) > 1 else ()
 
-    def give_way_order(self, members: tuple[str, ...]) -> tuple[str, ...]:
-        """``members``, lowest priority first: who steps aside first."""
-        return tuple(sorted(members, key=lambda v: (-self.priority.get(v, 0), v)))
+    def give_way_order(
+        self, members: tuple[str, ...], first: Callable[[str], tuple[int, ...]] = lambda v: ()
+    ) -> tuple[str, ...]:
+        """``members`` in the order they step aside: by ``first`` (the caller's rule),
+        then lowest priority first."""
+        return tuple(sorted(members, key=lambda v: (*first(v), -self.priority.get(v, 0), v)))
 
     def broken(self, members: tuple[str, ...]) -> None:
         for m in members:
