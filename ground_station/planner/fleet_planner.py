@@ -72,6 +72,11 @@ class FleetDecision:
     def next_cell(self) -> Cell:
         return self.decision.next_cell
 
+    @property
+    def decision_cells(self) -> frozenset[Cell]:
+        """The cells this decision reserves: where the vehicle is and where it goes."""
+        return frozenset({self.decision.cell, self.decision.next_cell})
+
 
 class FleetPlanner:
     """One controller per vehicle of ``fleet`` and the shared state between them."""
@@ -126,7 +131,7 @@ class FleetPlanner:
         # -- served once: claim what nobody holds, leave out what others hold or served
         in_sight = [(r, c) for c, r in shown.items() if r in self._service]
         for key in in_sight:
-            if not self.book.is_served(key) and self.book.holder(key, now) in (None, vehicle):
+            if not self.book.is_served(key):  # the book keeps the earlier or better claim
                 self.book.claim(
                     key, vehicle, now, abs(key[1][0] - cell[0]) + abs(key[1][1] - cell[1])
                 )

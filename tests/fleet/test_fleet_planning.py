@@ -123,10 +123,10 @@ global = "[]<> pa && []<> pb"
 service = { assist = 0 }
 [[dynamic]]
 request = "assist"
-cells = [[4, 4]]
+cells = [[7, 4]]
 [[vehicles]]
 name = "alpha"
-start = [2, 2]
+start = [5, 4]
 sensing = [5, 5]
 [[vehicles]]
 name = "bravo"
@@ -135,22 +135,50 @@ sensing = [5, 5]
 """
 
 
+def test_two_same_stamp_claims_the_name_breaks_the_tie():
+    fleet = parse_fleet(
+        _two_see_one_request()
+        .replace("[7, 4]", "[4, 0]")
+        .replace("start = [5, 4]", "start = [2, 2]")
+    )
+    planner = FleetPlanner(fleet)
+    floor = {c: "free" for c in fleet.shared.grid.cells()} | {(4, 0): "assist"}
+    grid = fleet.shared.grid
+    b = planner.decide("bravo", (6, 2), {c: floor[c] for c in grid.window((6, 2), (5, 5))}, 0.0)
+    a = planner.decide("alpha", (2, 2), {c: floor[c] for c in grid.window((2, 2), (5, 5))}, 0.0)
+    # bravo saw it first within the same stamp, but alpha is as near (4) and first by name
+    assert b.claims == (("assist", (4, 0)),) and a.claims == (("assist", (4, 0)),)
+    assert planner.book.holder(("assist", (4, 0)), 0.0) == "alpha"
+
+
 def test_a_request_both_see_is_claimed_by_one_and_left_out_by_the_other():
     fleet = parse_fleet(_two_see_one_request())
     planner = FleetPlanner(fleet)
-    floor = {c: "free" for c in fleet.shared.grid.cells()} | {(4, 4): "assist"}
+    floor = {c: "free" for c in fleet.shared.grid.cells()} | {(7, 4): "assist"}
 
     def window(cell):
         return {c: floor[c] for c in fleet.shared.grid.window(cell, (5, 5))}
 
-    a = planner.decide("alpha", (2, 2), window((2, 2)), 0.0)
+    a = planner.decide("alpha", (5, 4), window((5, 4)), 0.0)
     b = planner.decide("bravo", (6, 2), window((6, 2)), 0.0)
-    # same stamp, same distance (4): the name breaks the tie
-    assert a.claims == (("assist", (4, 4)),) and b.claims == ()
-    assert b.masked == (("assist", (4, 4)),)
+    # same stamp: the nearer one (alpha, 2 cells; bravo 3) holds it
+    assert a.claims == (("assist", (7, 4)),) and b.claims == ()
+    assert b.masked == (("assist", (7, 4)),)
+    # bravo decides as a lone vehicle that cannot see the cell, not as one that must serve it
+    from ground_station.planner.controller import RecedingHorizonController
+
+    bravo = fleet.vehicle("bravo").mission
+    blind = RecedingHorizonController(bravo, no_reentry=True).decide(
+        (6, 2), window((6, 2)) | {(7, 4): "unknown"}, blocked=a.decision_cells
+    )
+    serving = RecedingHorizonController(bravo, no_reentry=True).decide(
+        (6, 2), window((6, 2)), blocked=a.decision_cells
+    )
+    assert blind.next_cell != serving.next_cell  # the test can tell the two apart
+    assert b.next_cell == blind.next_cell
     run = run_and_check(fleet, 200)
     assert run.status == "ok", run.reason
-    assert [(r, c, v) for r, c, v, _ in run.served] == [("assist", (4, 4), "alpha")]
+    assert [(r, c, v) for r, c, v, _ in run.served] == [("assist", (7, 4), "alpha")]
 
 
 def corridor(pocket: bool) -> str:
