@@ -8,8 +8,8 @@ The world: the paper's grid, static requests and unsafe cells; every ``--every``
 ``assist`` or ``extinguish`` appears on a random free cell (seeded, the same for every
 fleet size; ``--every``, default 2, more than one vehicle can serve), so what is served
 depends on how fast the fleet covers the floor. Simulated
-time is ``steps × step_s`` (a nominal cell-to-cell time; ``--step-s``, default 2.5 s, about
-what the bundled SITL takes to fly a 0.6 m cell and settle). Each vehicle's decision is
+time is ``steps × step_s`` (a nominal cell-to-cell time; ``--step-s``, default 1.7 s, the mean
+cell-to-cell time of ``bench_flight.py`` on the bundled SITL). Each vehicle's decision is
 timed around ``FleetPlanner.decide`` (its controller plus the fleet rules). Prints one
 JSON document.
 """
@@ -109,7 +109,7 @@ def bench(n: int, steps: int, step_s: float, every: int) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=600)
-    ap.add_argument("--step-s", type=float, default=2.5)
+    ap.add_argument("--step-s", type=float, default=1.7)
     ap.add_argument("--every", type=int, default=2, help="a new request every N steps")
     args = ap.parse_args()
     runs = [bench(n, args.steps, args.step_s, args.every) for n in (1, 2, 4)]
