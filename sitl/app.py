@@ -120,9 +120,10 @@ class Simulation:
         # the lab's parameter set, loaded before this boot (raises ParamFileError)
         self.params_applied = load_assignments(self.dialect.params, options.param_lines)
         self.dialect.boot(0.0)
-        self.links = [MavlinkLink(options.mavlink, "mavlink", mav_module, self.faults, 0)]
+        sysid = self.dialect.sysid
+        self.links = [MavlinkLink(options.mavlink, "mavlink", mav_module, self.faults, 0, sysid)]
         if options.gcs is not None:
-            self.links.append(MavlinkLink(options.gcs, "gcs", mav_module, self.faults, 1))
+            self.links.append(MavlinkLink(options.gcs, "gcs", mav_module, self.faults, 1, sysid))
         self.server = MavlinkServer(
             self.links, self.dialect, self.core, self.estimator, self.peers, mav_module,
             signing_key=options.signing_key,

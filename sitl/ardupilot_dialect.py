@@ -300,15 +300,20 @@ class ArduPilotDialect:
         self.announce.append("HOME_POSITION")
         return mavlink.MAV_RESULT_ACCEPTED, None
 
+    @property
+    def sysid(self) -> int:
+        """SYSID_THISMAV (ArduPilot's multi-vehicle SITL gives each instance its own)."""
+        return self.params.int_value("SYSID_THISMAV")
+
     def commands_for_us(self, target_system: int, target_component: int) -> Result | None:
         """MAVLink routing: a command for another system is not ours and gets no answer."""
-        if target_system in (0, 1):
+        if target_system in (0, self.sysid):
             return None
         return -1, None
 
     # ----------------------------------------------------------------- set points, vision
     def handle_setpoint(self, msg: Any, now_s: float) -> str | None:
-        if int(msg.target_system) not in (0, 1) or self.mode != GUIDED:
+        if int(msg.target_system) not in (0, self.sysid) or self.mode != GUIDED:
             return None
         frame = int(msg.coordinate_frame)
         if frame not in _SETPOINT_FRAMES:
@@ -363,7 +368,7 @@ class ArduPilotDialect:
 
     def handle_set_gps_global_origin(self, msg: Any, now_s: float) -> bool:
         """set_ekf_origin: only an initialised EKF without an origin, not using GNSS."""
-        if int(msg.target_system) not in (0, 1):
+        if int(msg.target_system) not in (0, self.sysid):
             return False
         lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
         if not (abs(lat) <= 90 and abs(lon) <= 180) or (lat == 0 and lon == 0):

@@ -157,6 +157,11 @@ class AutopilotDialect(Protocol):
     home: Home | None
     announce: list[str]  # messages to send once now (the server drains it)
 
+    @property
+    def sysid(self) -> int:
+        """This vehicle's MAVLink system id (MAV_SYS_ID / SYSID_THISMAV, active value)."""
+        ...
+
     def boot(self, now_s: float) -> None:
         """Power-on (and MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN): stored parameters become
         active, the estimator and home are reset, the boot mode is entered."""

@@ -78,6 +78,7 @@ class MavlinkLink:
         mavlink_module: ModuleType,
         faults: FaultInjector,
         link_id: int = 0,
+        sysid: int = 1,
     ) -> None:
         self.url = url
         self.name = name
@@ -95,7 +96,7 @@ class MavlinkLink:
         self._sock.setblocking(False)
         self._poller = select.poll()  # poll(0) is much cheaper than select() or a failing recv
         self._poller.register(self._sock, select.POLLIN)
-        self.mav = mavlink_module.MAVLink(self, srcSystem=1, srcComponent=1)
+        self.mav = mavlink_module.MAVLink(self, srcSystem=sysid, srcComponent=1)
         self.mav.robust_parsing = True
         use_reference_signature_check(self.mav)
         self.link_id = link_id

@@ -201,7 +201,7 @@ class MavlinkServer:
         return lambda msg_id: self.dialect.accepts_unsigned(link_index, msg_id)
 
     def _setup_signing(self, msg: Any) -> None:
-        if int(msg.target_system) not in (0, 1):
+        if int(msg.target_system) not in (0, self.dialect.sysid):
             return
         key = bytes(msg.secret_key)
         disable = key == ZERO_KEY and int(msg.initial_timestamp) == 0
@@ -226,7 +226,7 @@ class MavlinkServer:
         now = self._now_s
         d = self.dialect
         if t == "HEARTBEAT":
-            if (msg.get_srcSystem(), msg.get_srcComponent()) != (1, 1):
+            if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.dialect.sysid, 1):
                 self.peers.heartbeat(msg.get_srcSystem(), msg.get_srcComponent(), msg.type, now)
         elif t in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(link_index, link, msg)
@@ -235,7 +235,7 @@ class MavlinkServer:
             if text:
                 self.statustext(text, self.m.MAV_SEVERITY_CRITICAL)
         elif t == "SET_MODE":
-            if msg.target_system in (0, 1):
+            if msg.target_system in (0, self.dialect.sysid):
                 result, text = d.handle_set_mode(msg.base_mode, msg.custom_mode, now)
                 if text:
                     self.statustext(
@@ -257,7 +257,7 @@ class MavlinkServer:
             if msg.tc1 == 0:
                 link.send(self.m.MAVLink_timesync_message(int(now * 1e9), msg.ts1))
         elif t == "MISSION_REQUEST_LIST":
-            if msg.target_system in (0, 1):  # no mission storage: an empty plan
+            if msg.target_system in (0, self.dialect.sysid):  # no mission storage: an empty plan
                 link.send(
                     self.m.MAVLink_mission_count_message(
                         msg.get_srcSystem(), msg.get_srcComponent(), 0,
@@ -265,11 +265,11 @@ class MavlinkServer:
                     )
                 )  # fmt: skip
         elif t == "PARAM_REQUEST_LIST":
-            if msg.target_system in (0, 1):
+            if msg.target_system in (0, self.dialect.sysid):
                 for name in d.params.names():
                     link.send(self._param_value(name))
         elif t == "PARAM_REQUEST_READ":
-            if msg.target_system in (0, 1):
+            if msg.target_system in (0, self.dialect.sysid):
                 name = _param_id(msg.param_id)
                 p = (
                     d.params.by_index(msg.param_index)
@@ -278,7 +278,7 @@ class MavlinkServer:
                 )
                 if p is not None:
                     link.send(self._param_value(p.name))
-        elif t == "PARAM_SET" and msg.target_system in (0, 1):
+        elif t == "PARAM_SET" and msg.target_system in (0, self.dialect.sysid):
             p = d.params.set_from_wire(_param_id(msg.param_id), msg.param_value, msg.param_type)
             if p is not None:
                 for lk in self.links:
@@ -292,7 +292,7 @@ class MavlinkServer:
 
     def _request_data_stream(self, link_index: int, msg: Any) -> None:
         groups = self.dialect.data_stream_groups()
-        if not groups or msg.target_system not in (0, 1):
+        if not groups or msg.target_system not in (0, self.dialect.sysid):
             return  # PX4 ignores REQUEST_DATA_STREAM
         sid = int(msg.req_stream_id)
         rate = float(msg.req_message_rate) if msg.start_stop else 0.0

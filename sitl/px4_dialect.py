@@ -390,16 +390,23 @@ class Px4Dialect:
         self.home = home
         return mavlink.MAV_RESULT_ACCEPTED, None
 
+    @property
+    def sysid(self) -> int:
+        """MAV_SYS_ID: the multi-vehicle SITL sets it to instance + 1 as PX4's
+        ``ROMFS/px4fmu_common/init.d-posix/rcS`` does (``param set MAV_SYS_ID
+        $((px4_instance+1))``)."""
+        return self.params.int_value("MAV_SYS_ID")
+
     def commands_for_us(self, target_system: int, target_component: int) -> Result | None:
         """MavlinkReceiver::evaluate_target_ok: our system and component (or all
         components); otherwise FAILED (this vehicle forwards nothing)."""
-        if target_system == 1 and target_component in (0, 1):
+        if target_system == self.sysid and target_component in (0, 1):
             return None
         return mavlink.MAV_RESULT_FAILED, None
 
     # ----------------------------------------------------------------- set points, vision
     def handle_setpoint(self, msg: Any, now_s: float) -> str | None:
-        if int(msg.target_system) not in (0, 1) or int(msg.target_component) not in (0, 1):
+        if int(msg.target_system) not in (0, self.sysid) or int(msg.target_component) not in (0, 1):
             return None
         frame = int(msg.coordinate_frame)
         if frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
@@ -448,7 +455,7 @@ class Px4Dialect:
             self.est.fuse_vision(now_s, frame, pos_ned_m, self.core.vehicle.state.pos_enu_m)
 
     def handle_set_gps_global_origin(self, msg: Any, now_s: float) -> bool:
-        if int(msg.target_system) == 1 and not self.core.in_air:
+        if int(msg.target_system) == self.sysid and not self.core.in_air:
             lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
             if abs(lat) <= 90 and abs(lon) <= 180 and -12000 < alt < 100000:
                 self.est.set_origin(GeodeticOrigin(lat, lon, alt))
