@@ -35,8 +35,9 @@ import math
 import select
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import zenoh
@@ -52,12 +53,13 @@ from sitl.controller import CascadeController
 from sitl.dialect import AutopilotDialect, Peers
 from sitl.estimator import Estimator, GeodeticOrigin
 from sitl.faults import FaultConfig, FaultInjector
+from sitl.floor import Floor
 from sitl.mavlink_link import MavlinkLink, UdpUrl
 from sitl.mavlink_server import MavlinkServer
 from sitl.mocap import MocapConfig, MocapSystem
 from sitl.params import load_assignments
 from sitl.px4_dialect import Px4Dialect
-from sitl.vehicle import Quadrotor, VehicleParams
+from sitl.vehicle import Quadrotor, VehicleParams, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +85,7 @@ class SitlOptions:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     origin: GeodeticOrigin = field(default_factory=GeodeticOrigin)
     duration_s: float | None = None  # stop after this much simulated time
+    vehicle_name: str = keys.DEFAULT_VEHICLE  # its zenoh key segment (a fleet: each its own)
     max_lag_wall_s: float = 0.05  # behind schedule by more: slow down instead of catching up
 
 
@@ -90,8 +93,16 @@ class Simulation:
     """Everything in the simulated world, stepped by :meth:`step`."""
 
     def __init__(
-        self, mission: Mission, options: SitlOptions, session: zenoh.Session | None
+        self,
+        mission: Mission,
+        options: SitlOptions,
+        session: zenoh.Session | None,
+        *,
+        floor: Floor | None = None,
+        world_publisher: bool = True,
     ) -> None:
+        """``floor`` (a fleet, :mod:`sitl.fleet`): the floor all vehicles share; the
+        ``world_publisher`` (one per world) publishes the clock and the floor truth."""
         self.mission = mission
         self.options = options
         self.clock = ManualClock(0.0)
@@ -135,20 +146,28 @@ class Simulation:
             # small and essential: never dropped; batched (not express), which costs ~1 us a put
             # instead of ~60 us and adds no measurable latency on loopback
             block = zenoh.CongestionControl.BLOCK
-            self._pub_mocap = session.declare_publisher(keys.mocap_pose(), congestion_control=block)
-            self._pub_clock = session.declare_publisher(keys.sim_clock(), congestion_control=block)
-            self._pub_frame = session.declare_publisher(
-                keys.camera_frame(), congestion_control=zenoh.CongestionControl.DROP, express=True
+            name = options.vehicle_name
+            self._pub_mocap = session.declare_publisher(
+                keys.mocap_pose(name), congestion_control=block
             )
-            self._pub_floor = session.declare_publisher(keys.sim_floor(), congestion_control=block)
+            self._pub_frame = session.declare_publisher(
+                keys.camera_frame(name),
+                congestion_control=zenoh.CongestionControl.DROP,
+                express=True,
+            )
+            if world_publisher:
+                self._pub_clock = session.declare_publisher(
+                    keys.sim_clock(), congestion_control=block
+                )
+                self._pub_floor = session.declare_publisher(
+                    keys.sim_floor(), congestion_control=block
+                )
         self.mocap = MocapSystem(
             options.mocap, self.faults, np.random.default_rng(options.seed + 2), self._publish_mocap
         )
         self.last_mocap: MocapPose | None = None
 
-        from sitl.floor import Floor  # raises FloorError for at_step triggers
-
-        self.floor = Floor(mission)
+        self.floor = Floor(mission) if floor is None else floor  # FloorError: at_step
         self.renderer = None
         if options.camera:
             from sitl.camera import CameraConfig, FloorRenderer
@@ -181,33 +200,52 @@ class Simulation:
 
     def step(self) -> None:
         with self._lock:
-            t = self.t_s
-            self.core.step(t, self.dt_s)
-            self.vehicle.step(self.dt_s)
-            self.steps += 1
-            t = self.steps * self.dt_s
-            self.clock.set(t)
-            self.server.step(t)
+            t = self.step_physics()
+            self.step_io(t)
             s = self.vehicle.state
-            self.mocap.step(t, s)
-            if t >= self._next_floor_s:
-                self._next_floor_s += 0.02
-                changed = self.floor.update(t, tuple(s.pos_enu_m))
-                if (changed or t >= self._next_truth_s) and self._pub_floor is not None:
-                    self._next_truth_s = t + 1.0
-                    self._pub_floor.put(self.floor.truth(t).to_bytes())
-            if self.renderer is not None and t >= self._next_frame_s:
-                self._next_frame_s += 1.0 / self.options.camera_rate_hz
-                self._camera_frame(t)
-            if self._pub_clock is not None:
-                self._pub_clock.put(ClockTick(t_s=t, speed=self.options.speed or 0.0).to_bytes())
+            self.step_floor(t, [tuple(s.pos_enu_m)])
+            self.step_camera(t, ())
+            self.publish_clock(t)
+
+    # the parts of a step, in order (a fleet runs each part for every vehicle in turn)
+    def step_physics(self) -> float:
+        """Autopilot and rigid body over one physics step; returns the new time."""
+        self.core.step(self.t_s, self.dt_s)
+        self.vehicle.step(self.dt_s)
+        self.steps += 1
+        t = self.steps * self.dt_s
+        self.clock.set(t)
+        return t
+
+    def step_io(self, t: float) -> None:
+        self.server.step(t)
+        self.mocap.step(t, self.vehicle.state)
+
+    def step_floor(self, t: float, positions_enu_m: list[tuple[float, ...]]) -> None:
+        """Every vehicle's visit (``positions_enu_m``) on the floor, every 20 ms."""
+        if t < self._next_floor_s:
+            return
+        self._next_floor_s += 0.02
+        changed = self.floor.update_all(t, positions_enu_m)
+        if (changed or t >= self._next_truth_s) and self._pub_floor is not None:
+            self._next_truth_s = t + 1.0
+            self._pub_floor.put(self.floor.truth(t).to_bytes())
+
+    def step_camera(self, t: float, others: Sequence[VehicleState]) -> None:
+        if self.renderer is not None and t >= self._next_frame_s:
+            self._next_frame_s += 1.0 / self.options.camera_rate_hz
+            self._camera_frame(t, others)
+
+    def publish_clock(self, t: float) -> None:
+        if self._pub_clock is not None:
+            self._pub_clock.put(ClockTick(t_s=t, speed=self.options.speed or 0.0).to_bytes())
 
     def service_mavlink(self) -> None:
         """Answer MAVLink that arrived since the last step, at the current simulated time."""
         with self._lock:
             self.server.service_incoming(self.t_s)
 
-    def _camera_frame(self, t: float) -> None:
+    def _camera_frame(self, t: float, others: Sequence[VehicleState] = ()) -> None:
         assert self.renderer is not None
         s = self.vehicle.state
         seq = self._frame_seq
@@ -216,7 +254,11 @@ class Simulation:
             return
         t0 = time.perf_counter()
         img = self.renderer.render(
-            self.floor.labels(), tuple(s.pos_enu_m), tuple(s.q_enu_flu_wxyz), self._camera_rng
+            self.floor.labels(),
+            tuple(s.pos_enu_m),
+            tuple(s.q_enu_flu_wxyz),
+            self._camera_rng,
+            others=[tuple(o.pos_enu_m) for o in others],
         )
         self.render_s_total += time.perf_counter() - t0
         self.frames_rendered += 1
@@ -298,7 +340,27 @@ class Simulation:
             link.close()
 
 
-def serve_control(session: zenoh.Session, sim: Simulation) -> Any:
+class World(Protocol):
+    """What :func:`run`, :class:`Pacer` and :func:`serve_control` need: one
+    :class:`Simulation`, or a fleet of them (:class:`sitl.fleet.FleetSimulation`)."""
+
+    options: SitlOptions
+    pacer: Pacer | None
+
+    @property
+    def t_s(self) -> float: ...
+
+    @property
+    def links(self) -> list[MavlinkLink]: ...
+
+    def step(self) -> None: ...
+
+    def service_mavlink(self) -> None: ...
+
+    def control(self, request: dict[str, Any]) -> dict[str, Any]: ...
+
+
+def serve_control(session: zenoh.Session, sim: World) -> Any:
     """Declare the control queryable (kept alive by the returned object)."""
 
     def on_query(query: zenoh.Query) -> None:
@@ -325,7 +387,7 @@ class Pacer:
     it forgives the debt and goes on at ``speed`` from where it is, as Gazebo slows its
     real-time factor down (``inf``: always catch up)."""
 
-    def __init__(self, speed: float | None, sim: Simulation, max_lag_wall_s: float = 0.05) -> None:
+    def __init__(self, speed: float | None, sim: World, max_lag_wall_s: float = 0.05) -> None:
         self.speed = speed
         self._sim = sim
         self._wall0 = time.monotonic()
@@ -354,7 +416,7 @@ class Pacer:
                 self._sim.service_mavlink()
 
 
-def run(sim: Simulation, stop: threading.Event) -> None:
+def run(sim: World, stop: threading.Event) -> None:
     """Step until ``stop`` is set (or ``duration_s`` of simulated time has passed)."""
     pacer = Pacer(sim.options.speed, sim, sim.options.max_lag_wall_s)
     duration = sim.options.duration_s

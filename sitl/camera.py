@@ -130,6 +130,14 @@ class CameraConfig:
         return self.white_point_rgb
 
 
+# the other vehicles of a fleet as a camera sees them (sitl.vehicle's arm length)
+QUAD_ARM_M = 0.2
+QUAD_ROTOR_M = 0.1
+QUAD_PLATE_M = 0.12
+QUAD_FRAME_BGR = (38, 36, 34)  # carbon fibre
+QUAD_ROTOR_BGR = (70, 70, 72)  # grey plastic blur of a spinning rotor
+
+
 def rgb_to_bgr(rgb: Sequence[int]) -> tuple[int, int, int]:
     return (int(rgb[2]), int(rgb[1]), int(rgb[0]))
 
@@ -243,6 +251,60 @@ class FloorRenderer:
         )
         return r_enu_flu @ self.mount.r_flu_cam, centre
 
+    def draw_quadrotors(
+        self,
+        img: np.ndarray,
+        pos_enu_m: Sequence[float] | np.ndarray,
+        quat_enu_flu_wxyz: Sequence[float],
+        others: Sequence[Sequence[float]],
+    ) -> None:
+        """Draw the other vehicles seen from this camera: a dark frame (centre plate and
+        four arms) and four rotor discs of the bundled quadrotor's size, projected through
+        the lens model (``cv2.projectPoints`` with the mission's distortion). Their
+        colours are the carbon and plastic of a real frame, not a projector colour, so the
+        classifier cannot read a vehicle as a request. Parts behind the camera (a vehicle
+        above this one) are not drawn."""
+        r_enu_cam, centre = self.camera_pose(pos_enu_m, quat_enu_flu_wxyz)
+        r_cam_enu = r_enu_cam.T
+        rvec, _ = cv2.Rodrigues(r_cam_enu)
+        tvec = -r_cam_enu @ centre
+        dist = self.model.dist_coeffs
+        for o in others:
+            ox, oy, oz = (float(v) for v in o)
+            parts: list[tuple[np.ndarray, tuple[int, int, int]]] = []
+            ring = np.linspace(0.0, 2.0 * math.pi, 20, endpoint=False)
+            for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                rx, ry = ox + sx * QUAD_ARM_M / math.sqrt(2), oy + sy * QUAD_ARM_M / math.sqrt(2)
+                disc = np.column_stack(
+                    (rx + QUAD_ROTOR_M * np.cos(ring), ry + QUAD_ROTOR_M * np.sin(ring),
+                     np.full(ring.shape, oz + 0.03))
+                )  # fmt: skip
+                parts.append((disc, QUAD_ROTOR_BGR))
+                w = 0.015  # arm half-width
+                nx, ny = -sy * w, sx * w
+                arm = np.array(
+                    [[ox + nx, oy + ny, oz], [rx + nx, ry + ny, oz],
+                     [rx - nx, ry - ny, oz], [ox - nx, oy - ny, oz]]
+                )  # fmt: skip
+                parts.append((arm, QUAD_FRAME_BGR))
+            h = QUAD_PLATE_M / 2
+            plate = np.array(
+                [
+                    [ox - h, oy - h, oz],
+                    [ox + h, oy - h, oz],
+                    [ox + h, oy + h, oz],
+                    [ox - h, oy + h, oz],
+                ]
+            )
+            parts.append((plate, QUAD_FRAME_BGR))
+            for pts, bgr in parts:
+                in_front = (r_cam_enu @ (pts - centre).T)[2] > 0.05
+                if not in_front.all():
+                    continue
+                px, _ = cv2.projectPoints(pts, rvec, tvec, self._k, dist)
+                poly = np.round(px.reshape(-1, 2)).astype(np.int32)
+                cv2.fillPoly(img, [poly], bgr, lineType=cv2.LINE_AA)
+
     def normalized_from_floor(
         self, pos_enu_m: Sequence[float] | np.ndarray, quat_enu_flu_wxyz: Sequence[float]
     ) -> np.ndarray:
@@ -335,8 +397,11 @@ class FloorRenderer:
         pos_enu_m: Sequence[float],
         quat_enu_flu_wxyz: Sequence[float],
         rng: np.random.Generator,
+        others: Sequence[Sequence[float]] = (),
     ) -> np.ndarray:
-        """A BGR uint8 frame of shape (height, width, 3) from the given true pose."""
+        """A BGR uint8 frame of shape (height, width, 3) from the given true pose.
+        ``others``: the ENU positions of the other vehicles of a fleet, drawn as what they
+        are (:func:`draw_quadrotors`), before lighting and noise."""
         cfg = self.config
         w, h = cfg.width, cfg.height
         self.set_labels(labels)
@@ -366,6 +431,8 @@ class FloorRenderer:
                 img[sky] = SKY_BGR
         else:
             img = self._render_distorted(pos, quat_enu_flu_wxyz, r_enu_cam)
+        if len(others):
+            self.draw_quadrotors(img, pos, quat_enu_flu_wxyz, others)
         if cfg.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), cfg.blur_sigma_px)
         gain = cfg.gain * (1.0 + rng.uniform(-cfg.brightness_var, cfg.brightness_var))

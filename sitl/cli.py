@@ -1,4 +1,6 @@
-"""``rhtl sitl MISSION.toml [options]``: start the bundled quadrotor SITL.
+"""``rhtl sitl MISSION.toml [options]``: start the bundled quadrotor SITL (a fleet file:
+every vehicle in one world, :mod:`sitl.fleet`; the ready line then lists ``"vehicles"``
+with each one's name, system id and MAVLink endpoint, 14540 + i as PX4's SITL does).
 
 The emulated autopilot starts with its firmware's parameter defaults, indoors (a GNSS
 receiver without a fix, a disturbed compass): like a real mocap-only vehicle it will not fly
@@ -23,7 +25,8 @@ import sys
 import threading
 import time
 
-from rhtl.mission import MissionError, load_mission, require_flight_triggers
+from rhtl.fleet import load_fleet
+from rhtl.mission import MissionError, require_flight_triggers
 from rhtl.zenoh_config import make_config, open_session
 from sitl.faults import FaultConfig
 from sitl.mavlink_link import LinkUrlError, UdpUrl, signing_key_bytes
@@ -158,7 +161,8 @@ def main(argv: list[str]) -> int:
     except SystemExit as exc:  # --help
         return int(exc.code or 0)
     try:
-        mission = load_mission(args.mission)
+        fleet = load_fleet(args.mission)
+        mission = fleet.shared
         mavlink = UdpUrl.parse(args.mavlink, "--mavlink")
         gcs = None if args.gcs == "none" else UdpUrl.parse(args.gcs, "--gcs")
         faults = FaultConfig(
@@ -193,6 +197,7 @@ def main(argv: list[str]) -> int:
         return 2
 
     from sitl.app import Simulation, SitlOptions, run, serve_control
+    from sitl.fleet import FleetSimulation
     from sitl.floor import FloorError
 
     options = SitlOptions(
@@ -222,7 +227,11 @@ def main(argv: list[str]) -> int:
         return 1
     try:
         try:
-            sim = Simulation(mission, options, session)
+            sim: Simulation | FleetSimulation
+            if fleet.is_fleet:
+                sim = FleetSimulation(fleet, options, session)
+            else:
+                sim = Simulation(mission, options, session)
         except (FloorError, ParamFileError) as exc:
             print(f"rhtl sitl: {exc}", file=sys.stderr)
             return 2
@@ -251,8 +260,23 @@ def main(argv: list[str]) -> int:
             "speed": "max" if args.speed is None else args.speed,
             "camera": not args.no_camera,
             "gps": args.gps,
-            "params": [f"{n}={v:g}" for n, v in sim.params_applied],
+            "params": [
+                f"{n}={v:g}"
+                for n, v in (
+                    sim.sims[0] if isinstance(sim, FleetSimulation) else sim
+                ).params_applied
+            ],
         }
+        if isinstance(sim, FleetSimulation):
+            ready["vehicles"] = [
+                {
+                    "name": s.options.vehicle_name,
+                    "sysid": s.dialect.sysid,
+                    "mavlink": str(s.options.mavlink),
+                    "mavlink_local_port": s.links[0].local_port,
+                }
+                for s in sim.sims
+            ]
         print(json.dumps(ready), flush=True)
         wall0 = time.monotonic()
         failure: list[BaseException] = []

@@ -89,15 +89,23 @@ class Floor:
     def update(self, t_s: float, pos_enu_m: Sequence[float]) -> bool:
         """Advance the floor to time ``t_s`` with the vehicle at ``pos_enu_m``.
         Returns True if any cell's label changed."""
+        return self.update_all(t_s, [pos_enu_m])
+
+    def update_all(self, t_s: float, positions_enu_m: Sequence[Sequence[float]]) -> bool:
+        """:meth:`update` for a fleet: every vehicle's visit at this update (a request is
+        serviced by whichever vehicle visits it; ``after_visit`` fires on any vehicle's)."""
         visited_before = set(self._visited)
-        cell = None
-        if float(pos_enu_m[2]) >= self._altitude_threshold_m:
-            cell = self.mission.grid.cell_at_enu_m(float(pos_enu_m[0]), float(pos_enu_m[1]))
+        cells = []
+        for pos_enu_m in positions_enu_m:
+            if float(pos_enu_m[2]) >= self._altitude_threshold_m:
+                c = self.mission.grid.cell_at_enu_m(float(pos_enu_m[0]), float(pos_enu_m[1]))
+                if c is not None:
+                    cells.append(c)
         self._t_s = t_s
         # 1. appearances (AfterVisit uses visits of earlier updates only)
         self._refresh_appearances(t_s, visited_before)
-        # 2. services by the current visit
-        if cell is not None:
+        # 2. services by the current visits
+        for cell in cells:
             self._visited.add(cell)
             for i, entry in enumerate(self.mission.dynamic):
                 if entry.request in self._service and cell in self._shown[i]:
