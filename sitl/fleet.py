@@ -170,14 +170,20 @@ class FleetSimulation:
     def _check_contact(self, t: float) -> None:
         states = [s.vehicle.state for s in self.sims]
         p = [x.pos_enu_m for x in states]
-        rotors = [rotor_centres_enu_m(x.pos_enu_m, x.q_enu_flu_wxyz) for x in states]
+        rotors: dict[int, np.ndarray] = {}  # only for vehicles near another one
+
+        def rotors_of(k: int) -> np.ndarray:
+            if k not in rotors:
+                rotors[k] = rotor_centres_enu_m(states[k].pos_enu_m, states[k].q_enu_flu_wxyz)
+            return rotors[k]
+
         for i in range(len(p)):
             for j in range(i + 1, len(p)):
                 d = math.dist(p[i], p[j])
                 pair = (self.names[i], self.names[j])
                 if d < self.min_distance_m:
                     self.min_distance_m, self.min_distance_pair = d, pair
-                if d < 2 * REACH_M and discs_touch(rotors[i], rotors[j]):
+                if d < 2 * REACH_M and discs_touch(rotors_of(i), rotors_of(j)):
                     if pair not in self._in_contact:
                         self._in_contact.add(pair)
                         c = Collision(t, pair[0], pair[1], d)
