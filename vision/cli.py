@@ -26,8 +26,9 @@ import threading
 from pathlib import Path
 
 from rhtl import keys
+from rhtl.fleet import load_fleet
 from rhtl.messages import CameraIntrinsics
-from rhtl.mission import Mission, MissionError, load_mission, require_camera
+from rhtl.mission import Mission, MissionError, require_camera
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +53,20 @@ def _floats(text: str, n: int, option: str, what: str) -> tuple[float, ...]:
     return vals
 
 
-def _load(path: str) -> Mission:
-    mission = load_mission(path)
+def _load(path: str, vehicle: str | None = None) -> Mission:
+    """The mission, or for a fleet file (``[[vehicles]]``) the mission of ``vehicle``
+    (its window, altitude and camera)."""
+    fleet = load_fleet(path)
+    mission = fleet.shared
+    if fleet.is_fleet:
+        if vehicle not in fleet.names:
+            raise MissionError(
+                fleet.source,
+                "[[vehicles]]",
+                f"--vehicle {vehicle!r} is not a vehicle of this fleet "
+                f"(expected one of: {', '.join(fleet.names)})",
+            )
+        mission = fleet.vehicle(vehicle).mission
     require_camera(mission)  # clashing colours: refuse up front
     return mission
 
@@ -155,7 +168,7 @@ def process_main(argv: list[str]) -> int:
         a.zenoh_connect = ["tcp/127.0.0.1:7447"]
     if not a.zenoh_listen:
         a.zenoh_listen = ["tcp/127.0.0.1:0"]
-    mission = _load(a.mission)
+    mission = _load(a.mission, a.vehicle)
     settings = VisionSettings(vehicle=a.vehicle, fusion_window=a.fusion_frames)
     try:
         session = open_session(listen=a.zenoh_listen, connect=a.zenoh_connect)

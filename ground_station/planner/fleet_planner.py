@@ -18,7 +18,7 @@ RecedingHorizonController`) with three fleet rules around it:
   are on or committed to are left out of U; a vehicle with no plan because of them
   holds (waits). A deadlock (vehicles waiting on each other for ``patience`` decisions)
   is broken by one of them stepping aside, or reported; so is a livelock: a vehicle held
-  up (waiting or giving way) for more than ``livelock`` decisions since its G last
+  up (waiting or giving way) for more than ``livelock`` stamp units since its G last
   reached an accepting state.
 
 The result is a :class:`FleetDecision`: the controller's decision with the fleet's
@@ -32,6 +32,7 @@ built). Pure: stamps (``now``) are passed in, no clocks, no I/O.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -50,7 +51,8 @@ from rhtl.grid import Cell
 UNKNOWN = "unknown"
 FREE = "free"
 PATIENCE = 3
-LIVELOCK = 40
+LIVELOCK = 40.0
+ASIDE_FOR = 3.0
 
 
 @dataclass(frozen=True)
@@ -88,8 +90,12 @@ class FleetPlanner:
         *,
         claim_ttl: float = 3.0,
         patience: int = PATIENCE,
-        livelock: int = LIVELOCK,
+        livelock: float = LIVELOCK,
+        aside_for: float = ASIDE_FOR,
     ) -> None:
+        """``claim_ttl``, ``livelock`` and ``aside_for`` are in stamp units (the ``now`` of
+        :meth:`decide`: steps in the grid world, seconds in flight); ``patience`` counts
+        decisions."""
         self.fleet = fleet
         self.controllers: dict[str, RecedingHorizonController] = {
             v.name: RecedingHorizonController(v.mission, heuristic, no_reentry=True)
@@ -101,8 +107,9 @@ class FleetPlanner:
         self.book = ClaimBook(claim_ttl)
         self.waits = WaitGraph(patience, {v.name: v.index for v in fleet.vehicles})
         self._cannot_give_way: set[str] = set()
-        self._aside: dict[str, int] = {}  # decisions a vehicle that stepped aside still holds
-        self._held_up: dict[str, int] = {}  # decisions waiting since G last reached F_G
+        self._aside_until: dict[str, float] = {}  # a vehicle that stepped aside holds till
+        self.aside_for = aside_for
+        self._held_since: dict[str, float] = {}  # first hold since G last reached F_G
         self._yields: dict[str, int] = {}  # times stepped aside since G last reached F_G
         self.livelock = livelock
         shared = fleet.shared
@@ -181,8 +188,7 @@ class FleetPlanner:
             blocked_by = adjacent  # held with others next to it: waiting on them
         if d.next_cell != cell and d.next_cell in reserved:  # pragma: no cover - guarded by U
             d = dataclasses.replace(d, next_cell=cell, reason="held: next cell taken")
-        if self._aside.get(vehicle, 0) > 0:  # stepped aside: let the others pass first
-            self._aside[vehicle] -= 1
+        if now < self._aside_until.get(vehicle, -math.inf):  # stepped aside: let them pass
             blocked_by = set()
             if d.next_cell != cell:
                 d = dataclasses.replace(d, next_cell=cell, reason="giving way")
@@ -214,20 +220,22 @@ class FleetPlanner:
                     )
                     gave_way = True
                     self._yields[vehicle] = self._yields.get(vehicle, 0) + 1
-                    self._aside[vehicle] = self.waits.patience
+                    self._aside_until[vehicle] = now + self.aside_for
                     self.waits.broken(members)
                     self._cannot_give_way -= set(members)
-        # livelock: waiting (or giving way) again and again without G reaching F_G
+        # livelock: held up (waiting, giving way) for long without G reaching F_G; counted
+        # in stamp units (steps in the grid world, seconds in flight, where a hovering
+        # vehicle decides many times a second), from the first hold since F_G
         if ctl.g_cur in ctl.pot.accepting:
-            self._held_up[vehicle] = 0
+            self._held_since.pop(vehicle, None)
             self._yields.pop(vehicle, None)
         elif waiting_on or gave_way or d.reason == "giving way":
-            self._held_up[vehicle] = self._held_up.get(vehicle, 0) + 1
-            if self._held_up[vehicle] > self.livelock and not deadlock:
+            since = self._held_since.setdefault(vehicle, now)
+            if now - since > self.livelock and not deadlock:
                 deadlock = tuple(sorted({vehicle, *waiting_on}))
                 why = (
-                    f"{vehicle} held up {self._held_up[vehicle]} decisions by "
-                    f"{', '.join(waiting_on) or 'giving way'} since its G last reached F_G"
+                    f"{vehicle} held up by {', '.join(waiting_on) or 'giving way'} for "
+                    f"{now - since:g} (stamp units) since its G last reached F_G"
                 )
         self.occupancy[vehicle] = Occupancy(cell, d.next_cell)
         return FleetDecision(

@@ -18,8 +18,8 @@ Design decisions (docs/architecture.md, "A fleet", says why this excludes collis
   in the fleet file) stepping aside: to a
   neighbour cell that nobody holds, is not a state of its T (the static word is
   untouched), nor a known avoidance, unknown or claimed cell, farthest from the others
-  of the set, and then holds there for ``patience`` decisions so the others pass (without
-  the hold it steps straight back into the way). If no member can step aside the
+  of the set, and then holds there for ``aside_for`` (stamp units) so the others pass
+  (without the hold it steps straight back into the way). If no member can step aside the
   deadlock is reported, never hidden.
 * Pure: no clocks, no I/O.
 """

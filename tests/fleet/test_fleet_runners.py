@@ -1,0 +1,146 @@
+"""Two and four ``MissionRunner``s flying at once (one thread each, as a fleet flight runs them),
+deciding through one ``FleetPlanner`` (:class:`FleetVehicleController`), over a fake shared
+floor that checks, at every move, that no vehicle enters a cell another is on."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import pytest
+
+from ground_station.fleet_controller import FleetVehicleController
+from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker
+from ground_station.planner.fleet_planner import FleetPlanner
+from rhtl.clock import ManualClock
+from rhtl.fleet import load_fleet
+from rhtl.messages import CellObservation, MocapPose, Observation
+from rhtl.mission import AfterVisit
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+
+
+class SharedFloor:
+    """The SITL's floor rules without physics: a move takes 1 s of clock time, a service
+    request is cleared when a vehicle enters its cell, ``after_visit`` fires on any visit."""
+
+    def __init__(self, fleet, clock: ManualClock) -> None:
+        self.fleet, self.clock = fleet, clock
+        self.lock = threading.Lock()
+        self.mission = fleet.shared
+        self.cells = {v.name: v.vehicle.start for v in fleet.vehicles}
+        self.visited: set = set()
+        self.floor: dict = {}
+        self.pending = []
+        for d in self.mission.dynamic:
+            if isinstance(d.appear, AfterVisit):
+                self.pending.append(d)
+            else:
+                self.floor.update({c: d.request for c in d.cells})
+        self.service = {r for r, _ in self.mission.spec.service}
+        self.served: list = []
+        self.violations: list[str] = []
+        self.track: list = []
+
+    def enter(self, name: str, cell) -> None:
+        for other, oc in self.cells.items():
+            if other != name and oc == cell:
+                self.violations.append(f"{name} entered {cell}, where {other} is")
+        self.cells[name] = cell
+        self.track.append(dict(self.cells))
+        if self.floor.get(cell) in self.service:
+            self.served.append((self.floor.pop(cell), cell, name))
+        self.visited.add(cell)
+        for d in list(self.pending):
+            if d.appear.cell in self.visited:
+                self.floor.update({c: d.request for c in d.cells})
+                self.pending.remove(d)
+
+
+class FakeVehicle:
+    def __init__(self, world: SharedFloor, name: str, poses, obs) -> None:
+        self.w, self.name, self.poses, self.obs = world, name, poses, obs
+        self.m = world.fleet.vehicle(name).mission
+        self.seq = 0
+
+    def _sense(self) -> None:
+        t = self.w.clock.now_s()
+        cell = self.w.cells[self.name]
+        x, y = self.m.grid.center_enu_m(cell)
+        self.poses.on_pose(MocapPose(t_s=t, pos_enu_m=(x, y, 1.2), quat_enu_flu_wxyz=(1, 0, 0, 0)))
+        cells = tuple(
+            CellObservation(c, self.w.floor.get(c, "free"), 0.95)
+            for c in self.m.grid.window(cell, self.m.vehicle.sensing)
+        )
+        self.obs.on_observation(
+            Observation(t_s=t, frame_seq=self.seq, vehicle_cell=cell, cells=cells)
+        )
+        self.seq += 1
+
+    def take_off(self):
+        with self.w.lock:
+            self.w.enter(self.name, self.w.cells[self.name])
+            self._sense()
+
+    def hold(self, s: float) -> None:
+        with self.w.lock:
+            self.w.clock.advance(0.1)
+            self._sense()
+
+    def fly_to(self, cell):
+        with self.w.lock:
+            here = self.w.cells[self.name]
+            assert abs(cell[0] - here[0]) + abs(cell[1] - here[1]) == 1
+            self.w.clock.advance(0.5)
+            self.w.enter(self.name, cell)
+            self._sense()
+            return type("Reached", (), {"cell": cell, "t_s": self.w.clock.now_s()})()
+
+    def land(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_runners_at_once_never_share_a_cell_and_serve_each_request_once(n):
+    fleet = load_fleet(MISSIONS / f"paper_fleet{n}.toml")
+    clock = ManualClock()
+    world = SharedFloor(fleet, clock)
+    # in flight the stamps are seconds: a hovering vehicle decides ~10 times a second
+    planner = FleetPlanner(fleet, claim_ttl=5.0, livelock=120.0, aside_for=5.0)
+    lock = threading.Lock()
+    runners, threads, errors = [], [], []
+    for v in fleet.vehicles:
+        poses, obs = PoseTracker(v.mission.grid), ObservationBuffer()
+        ctl = FleetVehicleController(planner, v.name, clock, lock)
+        poses.add_listener(ctl.on_pose)
+        runner = MissionRunner(
+            v.mission, ctl, FakeVehicle(world, v.name, poses, obs), poses, obs, clock,
+            duration_s=75.0 * n,
+        )  # fmt: skip
+        runners.append(runner)
+
+        def go(r=runner) -> None:
+            try:
+                r.run()
+            except Exception as exc:  # surfaced below
+                errors.append(exc)
+
+        threads.append(threading.Thread(target=go, daemon=True))
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    assert not errors and not any(t.is_alive() for t in threads)
+    assert world.violations == []
+    assert [r.result.status for r in runners] == ["ok"] * n, [r.result.reason for r in runners]
+    # the fire and the survivor: each served once, by one vehicle, as the floor says
+    assert sorted((r, c) for r, c, _ in world.served) == [
+        ("assist", (9, 2)),
+        ("extinguish", (9, 4)),
+    ]
+    reported = sorted((s.request, s.cell, n) for n, r in zip(fleet.names, runners, strict=True)
+                      for s in r.result.served if s.request in ("assist", "extinguish"))  # fmt: skip
+    assert reported == sorted((r, c, n) for r, c, n in world.served)
+    # both kept their global mission going: photo visited again and again by each
+    for r in runners:
+        assert sum(1 for v in r.result.visited if v.cell == (3, 1)) >= 3
