@@ -54,6 +54,7 @@ from ground_station.run_summary import (
     build_summary,
 )
 from rhtl import keys
+from rhtl.fleet import Fleet, load_fleet
 from rhtl.mission import (
     Mission,
     MissionError,
@@ -87,6 +88,9 @@ def main(argv: list[str]) -> int:
         print(f"rhtl run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
+        fleet = load_fleet(args.mission_path)
+        if fleet.is_fleet:
+            return _run_fleet(args, fleet)
         mission = load_mission(args.mission_path)
         require_flight_triggers(mission)
         require_camera(mission)  # the SITL renders and vision classifies: colours must separate
@@ -118,6 +122,33 @@ def main(argv: list[str]) -> int:
 
 
 GIL_SWITCH_INTERVAL_S = 0.0005
+
+
+def _run_fleet(args: RunArgs, fleet: Fleet) -> int:
+    """A fleet file: every vehicle (:mod:`ground_station.cli_run_fleet`), after the same
+    checks as for one vehicle, for each vehicle."""
+    from ground_station.cli_run_fleet import run_fleet
+    from ground_station.planner.controller import Unsatisfiable
+    from ground_station.planner.fleet_planner import FleetPlanner
+    from ground_station.planner.ltl import LtlSyntaxError, NotCoSafeError
+
+    for v in fleet.vehicles:
+        require_flight_triggers(v.mission)
+        require_camera(v.mission)
+    try:
+        FleetPlanner(fleet, heuristic=args.heuristic)
+    except (Unsatisfiable, LtlSyntaxError, NotCoSafeError) as exc:
+        print(f"rhtl run: {fleet.source}: a vehicle's global mission: {exc}", file=sys.stderr)
+        return EXIT_UNSAT if isinstance(exc, Unsatisfiable) else EXIT_BAD_INPUT
+    try:
+        args.record.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(
+            f"rhtl run: --record {args.record}: cannot create the directory ({exc})",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    return run_fleet(args, fleet)
 
 
 def fly(args: RunArgs, mission: Mission, controller: Any) -> int:

@@ -1,0 +1,340 @@
+"""``rhtl run FLEET.toml --sitl``: every vehicle of a fleet on the bundled SITL.
+
+One ``rhtl sitl FLEET.toml`` child (one world; vehicle i on MAVLink 14540 + i style ports
+from a free base port, system id i + 1), one ``rhtl vision FLEET.toml --vehicle NAME``
+child per vehicle, and in this process one flight interface and one
+:class:`~ground_station.mission_runner.MissionRunner` per vehicle (a thread each), all
+deciding through one :class:`~ground_station.planner.fleet_planner.FleetPlanner`
+(:class:`~ground_station.fleet_controller.FleetVehicleController`).
+
+Writes ``DIR/summary.json`` (the fleet: status, requests served by whom, the minimum
+distance between any two vehicles over the flight from motion capture and from the SITL's
+rigid bodies, collisions and other violations), ``DIR/<vehicle>/summary.json`` (each
+vehicle's status, served, visits, planner times), ``DIR/<vehicle>/decisions.jsonl`` and,
+with ``--plot``, ``DIR/trajectory.png`` (each vehicle in its own colour).
+
+Design decisions and limits:
+
+* The flight interface runs in this process, as for one vehicle (issue 12 moves it into an
+  ``rhtl onboard`` process per vehicle; then this module starts those instead).
+* No MCAP is recorded for a fleet yet, so ``rhtl replay`` has nothing to check (the
+  decision logs carry the inputs of every decision).
+* Only ``--sitl``: flying real vehicles needs a mocap bridge per rigid body and an
+  autopilot link per vehicle (the fleet file's ``link`` and ``mocap``), not wired yet.
+* A run is "ok" only if every vehicle's runner ended "ok" and there was no violation:
+  a collision, two vehicles in one cell, a request served twice.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import logging
+import math
+import statistics
+import sys
+import threading
+import time
+from typing import Any
+
+from ground_station.fleet_controller import FleetVehicleController
+from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
+from ground_station.planner.fleet_planner import FleetDecision, FleetPlanner
+from ground_station.run_args import RunArgs
+from ground_station.run_stack import LINK_LOST_S, VISION_NICE, open_ground_session, sitl_stats
+from rhtl import keys
+from rhtl.clock_source import follow_sim_clock
+from rhtl.fleet import Fleet
+from rhtl.processes import ProcessSupervisor, rhtl_argv
+from sitl.testing import free_tcp_port, free_udp_port
+
+log = logging.getLogger(__name__)
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_ABORTED = 0, 2, 1, 4
+
+
+def _udp_base(n: int) -> int:
+    """A UDP port p with p .. p + n - 1 free on loopback (the SITL's vehicle i sends to p + i)."""
+    import socket
+
+    for _ in range(50):
+        p = free_udp_port()
+        socks = []
+        try:
+            for q in range(p, p + n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                s.bind(("127.0.0.1", q))
+                socks.append(s)
+            return p
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no {n} free UDP ports in a row")
+
+
+def run_fleet(args: RunArgs, fleet: Fleet) -> int:
+    if not args.sitl:
+        print(
+            "rhtl run: a fleet flies on the SITL only for now (--sitl); real vehicles: see README 'A fleet'",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    sys.setswitchinterval(0.0005)
+    run_dir = args.record
+    sup = ProcessSupervisor(log_dir=run_dir / "logs")
+    n = len(fleet.vehicles)
+    names = fleet.names
+    results: dict[str, RunResult] = {v: RunResult() for v in names}
+    poses = {v.name: PoseTracker(v.mission.grid) for v in fleet.vehicles}
+    observations = {v: ObservationBuffer() for v in names}
+    decisions: dict[str, list[dict[str, Any]]] = {v: [] for v in names}
+    fleet_decisions: list[FleetDecision] = []
+    flights: list[Any] = []
+    backends: list[Any] = []
+    subscribers: list[Any] = []
+    session: Any = None
+    stats: dict[str, Any] | None = None
+    failure = ""
+    wall0 = time.monotonic()
+    clock: Any = None
+    try:
+        from onboard.param_sets import param_file
+
+        zport, mport = free_tcp_port(), _udp_base(n)
+        endpoint = f"tcp/127.0.0.1:{zport}"
+        argv = [str(args.mission_path), "--params", str(param_file("px4")), "--gcs", "none",
+                "--mavlink", f"udpout:127.0.0.1:{mport}", "--zenoh-listen", endpoint,
+                "--speed", args.speed, "--camera-rate", f"{args.camera_rate_hz:g}"]  # fmt: skip
+        if args.seed is not None:
+            argv += ["--seed", str(args.seed)]
+        sitl = sup.start("sitl", rhtl_argv("sitl", *argv))
+        ready = sitl.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
+        own = f"tcp/127.0.0.1:{free_tcp_port()}"
+        session = open_ground_session(
+            listen=[own], connect=[endpoint], speed=args.speed, frame_every=args.frame_every,
+            camera_rate_hz=args.camera_rate_hz,
+        )  # fmt: skip
+        clock, clock_sub = follow_sim_clock(session, args.startup_timeout_s)
+        subscribers.append(clock_sub)
+        for v in fleet.vehicles:
+            sup.start(
+                f"vision-{v.name}",
+                rhtl_argv(
+                    "vision",
+                    str(args.mission_path),
+                    "--vehicle",
+                    v.name,
+                    "--zenoh-listen",
+                    f"tcp/127.0.0.1:{free_tcp_port()}",
+                    "--zenoh-connect",
+                    endpoint,
+                    "--zenoh-connect",
+                    own,
+                ),
+                nice=VISION_NICE,
+            )
+            subscribers.append(
+                session.declare_subscriber(keys.mocap_pose(v.name), poses[v.name].on_sample)
+            )
+            subscribers.append(
+                session.declare_subscriber(
+                    keys.vision_observation(v.name), observations[v.name].on_sample
+                )
+            )
+        (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
+        for name in names:
+            if poses[name].wait_first(args.startup_timeout_s) is None:
+                raise RuntimeError(
+                    f"{name}: no motion-capture pose within {args.startup_timeout_s:.0f} s"
+                )
+            if not observations[name].wait_first(args.startup_timeout_s):
+                raise RuntimeError(
+                    f"{name}: no vision observation within {args.startup_timeout_s:.0f} s"
+                )
+        from onboard.flight_interface import FlightInterface
+        from onboard.mavlink_backend import MavlinkBackend
+        from onboard.safety import DEFAULT_LIMITS
+
+        limits = dataclasses.replace(
+            DEFAULT_LIMITS, link_lost_s=max(DEFAULT_LIMITS.link_lost_s, LINK_LOST_S)
+        )
+        planner = FleetPlanner(
+            fleet, heuristic=args.heuristic, claim_ttl=10.0, livelock=120.0, aside_for=5.0
+        )
+        lock = threading.Lock()
+        runners: list[MissionRunner] = []
+        for i, v in enumerate(fleet.vehicles):
+            (run_dir / v.name).mkdir(parents=True, exist_ok=True)
+            backend = MavlinkBackend(
+                f"udpin://127.0.0.1:{mport + i}",
+                clock,
+                tlog_path=str(run_dir / v.name / "flight.tlog"),
+            )
+            backend.connect()
+            backends.append(backend)
+            flight = FlightInterface(
+                backend, v.mission.grid, v.vehicle.altitude_m, clock, poses[v.name],
+                session=session, limits=limits, vehicle=v.name,
+            )  # fmt: skip
+            flights.append(flight)
+            ctl = FleetVehicleController(planner, v.name, clock, lock, fleet_decisions.append)
+            poses[v.name].add_listener(ctl.on_pose)
+            runner = MissionRunner(
+                v.mission, ctl, flight, poses[v.name], observations[v.name], clock,
+                duration_s=args.duration_s, on_decision=decisions[v.name].append,
+            )  # fmt: skip
+            results[v.name] = runner.result
+            runners.append(runner)
+        del ready
+        errors: list[str] = []
+
+        def fly(r: MissionRunner, name: str) -> None:
+            try:
+                r.run()
+            except Exception as exc:  # one vehicle's failure is reported, the others fly on
+                log.exception("%s failed", name)
+                errors.append(f"{name}: {type(exc).__name__}: {exc}")
+
+        threads = [
+            threading.Thread(target=fly, args=(r, v), name=f"runner-{v}", daemon=True)
+            for r, v in zip(runners, names, strict=True)
+        ]
+        for t in threads:
+            t.start()
+        while any(t.is_alive() for t in threads):
+            for t in threads:
+                t.join(0.5)
+            sup.check_alive()
+        failure = "; ".join(errors)
+    except KeyboardInterrupt:
+        failure = "interrupted (Ctrl-C or SIGTERM)"
+    except Exception as exc:  # any part failing: one line, still write what we have
+        log.debug("fleet run failed", exc_info=True)
+        failure = f"{type(exc).__name__}: {exc}"
+        print(f"rhtl run: {failure}", file=sys.stderr)
+    finally:
+        sim_s = clock.now_s() if clock is not None else 0.0
+        for b in backends:
+            with contextlib.suppress(Exception):
+                b.close()
+        if session is not None:
+            stats = sitl_stats(session)
+            for s in subscribers:
+                with contextlib.suppress(Exception):
+                    s.undeclare()
+            with contextlib.suppress(Exception):
+                session.close()
+        sup.close()
+    summary = fleet_summary(fleet, results, poses, fleet_decisions, stats, failure, sim_s)
+    summary["wall_s"] = round(time.monotonic() - wall0, 2)
+    for vname in names:
+        vdir = run_dir / vname
+        vdir.mkdir(parents=True, exist_ok=True)
+        (vdir / "summary.json").write_text(json.dumps(summary["vehicles"][vname], indent=2) + "\n")
+        with (vdir / "decisions.jsonl").open("w") as fh:
+            for doc in decisions[vname]:
+                fh.write(json.dumps(doc) + "\n")
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if args.plot:
+        from ground_station.plot import plot_trajectory
+
+        plot_trajectory(
+            fleet.shared,
+            run_dir / "trajectory.png",
+            vehicle_cells={v: [x.cell for x in results[v].visited] for v in names},
+            vehicle_tracks_enu_m={v: [p.pos_enu_m[:2] for p in poses[v].track] for v in names},
+            title=f"{fleet.name} ({len(names)} vehicles, {summary['status']})",
+        )
+    print(json.dumps(summary))
+    return EXIT_OK if summary["status"] == "ok" else (EXIT_FAILED if failure else EXIT_ABORTED)
+
+
+def fleet_summary(
+    fleet: Fleet,
+    results: dict[str, RunResult],
+    poses: dict[str, PoseTracker],
+    fleet_decisions: list[FleetDecision],
+    stats: dict[str, Any] | None,
+    failure: str,
+    sim_s: float,
+) -> dict[str, Any]:
+    """The fleet's summary from the runners, the motion-capture tracks and the SITL's
+    counters (pure; see the module docstring for what makes a run "ok")."""
+    names = fleet.names
+    violations: list[str] = []
+    served_by: dict[str, list[Any]] = {}
+    for fd in fleet_decisions:
+        for r, c in fd.served:
+            served_by.setdefault(f"{r}@{c[0]},{c[1]}", []).append(fd.vehicle)
+        for r, c in fd.served_again:
+            violations.append(f"{r} at {list(c)} served again by {fd.vehicle}")
+    for key, who in served_by.items():
+        if len(who) > 1:
+            violations.append(f"{key} served {len(who)} times ({', '.join(who)})")
+    # the minimum distance between two vehicles over the flight, from motion capture
+    # (tracks sampled on a common 0.05 s grid of their own time stamps)
+    min_d, pair = math.inf, None
+    shared_cell: list[tuple[float, str, str, list[int]]] = []
+    sampled = {v: {round(p.t_s / 0.05): p.pos_enu_m for p in poses[v].track} for v in names}
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            grid = fleet.shared.grid
+            for k in sampled[a].keys() & sampled[b].keys():
+                pa, pb = sampled[a][k], sampled[b][k]
+                d = math.dist(pa, pb)
+                if d < min_d:
+                    min_d, pair = d, (a, b)
+                ca, cb = grid.cell_at_enu_m(pa[0], pa[1]), grid.cell_at_enu_m(pb[0], pb[1])
+                if ca is not None and ca == cb and min(pa[2], pb[2]) > 0.3:
+                    shared_cell.append((round(k * 0.05, 2), a, b, list(ca)))
+    if shared_cell:
+        t0, a0, b0, where = shared_cell[0]
+        violations.append(
+            f"{a0} and {b0} in one cell {where} at t={t0} s ({len(shared_cell)} samples)"
+        )
+    sitl_fleet = (stats or {}).get("fleet") or {}
+    for col in sitl_fleet.get("collisions", []):
+        violations.append(
+            f"collision between {col['a']} and {col['b']} at t={col['t_s']:.2f} s "
+            f"({col['distance_m']:.3f} m)"
+        )
+    if failure:
+        status = "failed"
+    elif violations:
+        status = "violation"
+    elif all(r.status == "ok" for r in results.values()):
+        status = "ok"
+    else:
+        status = next(r.status for r in results.values() if r.status != "ok")
+    vehicles = {}
+    for v in names:
+        res = results[v]
+        ms = res.planner_ms
+        vehicles[v] = {
+            "vehicle": v,
+            "status": res.status,
+            "reason": res.reason,
+            "served": [{"request": s.request, "cell": list(s.cell), "t_s": round(s.t_s, 2)} for s in res.served],
+            "cells_visited": len(res.visited),
+            "decisions": len(res.decisions),
+            "planner_ms": None if not ms else {
+                "p50": round(statistics.median(ms), 3),
+                "p99": round(sorted(ms)[min(len(ms) - 1, round(0.99 * (len(ms) - 1)))], 3),
+                "max": round(max(ms), 3),
+            },
+        }  # fmt: skip
+    return {
+        "status": status,
+        "reason": failure or (violations[0] if violations else ""),
+        "mission": fleet.name,
+        "sim_s": round(sim_s, 2),
+        "served_by": served_by,
+        "min_distance_m": None if math.isinf(min_d) else round(min_d, 3),
+        "min_distance_pair": pair,
+        "sitl_min_distance_m": sitl_fleet.get("min_distance_m"),
+        "violations": violations,
+        "vehicles": vehicles,
+    }
