@@ -255,6 +255,44 @@ def main(argv: list[str]) -> int:
     )
 
 
+def _replay_fleet(
+    rec: Recording, mission_path: Path | None, heuristic: str | None, out: Any
+) -> int:
+    """A fleet run (:mod:`ground_station.fleet_replay`)."""
+    from ground_station.fleet_replay import JOURNAL_TOPIC, planner_for, replay_journal
+    from ground_station.recording import iter_messages
+    from rhtl.fleet import load_fleet, parse_fleet
+
+    meta = dict(rec.metadata.get("run", {}))
+    if heuristic:
+        meta["heuristic"] = heuristic
+    try:
+        if mission_path is not None:
+            fleet = load_fleet(mission_path)
+        elif rec.mission_text is not None:
+            fleet = parse_fleet(rec.mission_text, source=f"{rec.path} (recorded mission)")
+        else:
+            raise RecordingError(f"{rec.path}: no mission attached; pass --mission FILE")
+        planner = planner_for(fleet, meta)
+    except (RecordingError, MissionError) as exc:
+        print(f"rhtl replay: {exc}", file=sys.stderr)
+        return 2
+    entries = (
+        json.loads(data) for topic, _, _, data in iter_messages(rec.path) if topic == JOURNAL_TOPIC
+    )
+    doc = replay_journal(planner, entries)
+    doc["fleet"] = list(fleet.names)
+    print(json.dumps(doc), file=out)
+    fd = doc["first_difference"]
+    if fd is not None:
+        print(
+            f"rhtl replay: journal entry {fd['entry']} ({fd['vehicle']}): {fd['field']} differs: "
+            f"recorded {fd['recorded']!r}, replayed {fd['replayed']!r}",
+            file=sys.stderr,
+        )
+    return 0 if doc["ok"] and doc["decisions"] > 0 else 1
+
+
 def run_replay(
     run_dir: Path,
     *,
@@ -267,6 +305,8 @@ def run_replay(
     out = out or sys.stdout
     try:
         rec = read_recording(run_dir)
+        if rec.metadata.get("run", {}).get("fleet") == "true":
+            return _replay_fleet(rec, mission_path, heuristic, out)
         mission = mission_of(rec, mission_path)
     except (RecordingError, MissionError) as exc:
         print(f"rhtl replay: {exc}", file=sys.stderr)

@@ -17,8 +17,10 @@ Design decisions and limits:
 
 * The flight interface runs in this process, as for one vehicle (issue 12 moves it into an
   ``rhtl onboard`` process per vehicle; then this module starts those instead).
-* No MCAP is recorded for a fleet yet, so ``rhtl replay`` has nothing to check (the
-  decision logs carry the inputs of every decision).
+* ``DIR/run.mcap`` holds the mission, every vehicle's motion capture
+  (``rhtl/<name>/mocap/pose``) and the fleet journal (every decision with its inputs, every
+  reservation move, in the planner's order); ``rhtl replay DIR`` re-runs a fresh fleet
+  planner on it (:mod:`ground_station.fleet_replay`).
 * Only ``--sitl``: flying real vehicles needs a mocap bridge per rigid body and an
   autopilot link per vehicle (the fleet file's ``link`` and ``mocap``), not wired yet.
 * A run is "ok" only if every vehicle's runner ended "ok" and there was no violation:
@@ -36,16 +38,25 @@ import statistics
 import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from ground_station.fleet_controller import FleetVehicleController
+from ground_station.fleet_replay import JOURNAL_TOPIC
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
 from ground_station.planner.fleet_planner import FleetDecision, FleetPlanner
+from ground_station.recording import (
+    MISSION_ATTACHMENT,
+    RECORDING_NAME,
+    RunRecorder,
+    pose_to_json,
+)
 from ground_station.run_args import RunArgs
 from ground_station.run_stack import LINK_LOST_S, VISION_NICE, open_ground_session, sitl_stats
 from rhtl import keys
 from rhtl.clock_source import follow_sim_clock
 from rhtl.fleet import Fleet
+from rhtl.messages import MocapPose
 from rhtl.processes import ProcessSupervisor, rhtl_argv
 from sitl.testing import free_tcp_port, free_udp_port
 
@@ -96,6 +107,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     backends: list[Any] = []
     subscribers: list[Any] = []
     session: Any = None
+    recorder: RunRecorder | None = None
     stats: dict[str, Any] | None = None
     failure = ""
     wall0 = time.monotonic()
@@ -161,9 +173,28 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         limits = dataclasses.replace(
             DEFAULT_LIMITS, link_lost_s=max(DEFAULT_LIMITS.link_lost_s, LINK_LOST_S)
         )
+        params = {"claim_ttl": 10.0, "livelock": 120.0, "aside_for": 5.0}
         planner = FleetPlanner(
-            fleet, heuristic=args.heuristic, claim_ttl=10.0, livelock=120.0, aside_for=5.0
+            fleet,
+            heuristic=args.heuristic,
+            claim_ttl=params["claim_ttl"],
+            livelock=params["livelock"],
+            aside_for=params["aside_for"],
         )
+        recorder = RunRecorder(run_dir / RECORDING_NAME, clock)
+        recorder.attach(MISSION_ATTACHMENT, args.mission_path.read_bytes())
+        recorder.add_metadata(
+            "run",
+            {"heuristic": args.heuristic, "speed": args.speed, "fleet": "true",
+             "vehicles": ",".join(names), "mode": "sitl", "duration_s": str(args.duration_s),
+             **{k: str(x) for k, x in params.items()}},
+        )  # fmt: skip
+        for v in fleet.vehicles:
+            poses[v.name].add_listener(_pose_recorder(recorder, keys.mocap_pose(v.name)))
+
+        def journal(doc: dict[str, Any]) -> None:
+            recorder.write_json(JOURNAL_TOPIC, doc, schema="rhtl.FleetJournal")
+
         lock = threading.Lock()
         runners: list[MissionRunner] = []
         for i, v in enumerate(fleet.vehicles):
@@ -180,7 +211,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                 session=session, limits=limits, vehicle=v.name,
             )  # fmt: skip
             flights.append(flight)
-            ctl = FleetVehicleController(planner, v.name, clock, lock, fleet_decisions.append)
+            ctl = FleetVehicleController(
+                planner, v.name, clock, lock, fleet_decisions.append, journal=journal
+            )
             poses[v.name].add_listener(ctl.on_pose)
             runner = MissionRunner(
                 v.mission, ctl, flight, poses[v.name], observations[v.name], clock,
@@ -228,6 +261,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             with contextlib.suppress(Exception):
                 session.close()
         sup.close()
+        if recorder is not None:
+            with contextlib.suppress(Exception):
+                recorder.close()
     summary = fleet_summary(fleet, results, poses, fleet_decisions, stats, failure, sim_s)
     summary["wall_s"] = round(time.monotonic() - wall0, 2)
     for vname in names:
@@ -250,6 +286,13 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         )
     print(json.dumps(summary))
     return EXIT_OK if summary["status"] == "ok" else (EXIT_FAILED if failure else EXIT_ABORTED)
+
+
+def _pose_recorder(recorder: RunRecorder, topic: str) -> Callable[[MocapPose], None]:
+    def record(p: MocapPose) -> None:
+        recorder.write_json(topic, pose_to_json(p), schema="foxglove.PoseInFrame", t_s=p.t_s)
+
+    return record
 
 
 def fleet_summary(

@@ -117,12 +117,14 @@ class FleetPlanner:
         self._avoid = frozenset(shared.spec.avoid)
         self._static_cells = frozenset(shared.static_label)
 
-    def moved(self, vehicle: str, cell: Cell) -> None:
+    def moved(self, vehicle: str, cell: Cell) -> bool:
         """``vehicle`` is seen on ``cell`` between decisions (flight: mocap). Keeps its
-        reservation covering where it really is."""
+        reservation covering where it really is; True when that changed it."""
         occ = self.occupancy[vehicle]
-        if cell not in occ.cells():
-            self.occupancy[vehicle] = Occupancy(cell, occ.next_cell)
+        if cell in occ.cells():
+            return False
+        self.occupancy[vehicle] = Occupancy(cell, occ.next_cell)
+        return True
 
     def decide(
         self, vehicle: str, cell: Cell, sensed: Mapping[Cell, str], now: float
