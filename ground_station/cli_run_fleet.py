@@ -193,7 +193,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             poses[v.name].add_listener(_pose_recorder(recorder, keys.mocap_pose(v.name)))
 
         def journal(doc: dict[str, Any]) -> None:
-            recorder.write_json(JOURNAL_TOPIC, doc, schema="rhtl.FleetJournal")
+            recorder.write_json(JOURNAL_TOPIC, doc)  # schema rhtl.Json (SCHEMAS knows it)
 
         lock = threading.Lock()
         runners: list[MissionRunner] = []

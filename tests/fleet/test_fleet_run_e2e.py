@@ -2,7 +2,8 @@
 interface per vehicle, one fleet planner. Checked from the run's own outputs and the
 SITL's rigid bodies: every vehicle ok, no collision, never two in one cell, at least half a
 cell between any two over the flight, the fire and the survivor each served once, each
-vehicle's photo/upload order kept (the paper's formula on its static visits)."""
+vehicle's photo/upload order kept (the paper's formula on its static visits), and the
+recording replays decision for decision."""
 
 from __future__ import annotations
 
@@ -42,3 +43,19 @@ def test_fleet_flies_the_paper_mission_on_the_sitl(tmp_path, n):
         assert word and violates_photo_upload(word, "photo", "upload") is None, (v, word)
         assert (run_dir / v / "decisions.jsonl").stat().st_size > 0
     assert (run_dir / "trajectory.png").stat().st_size > 0
+    # one MCAP with every vehicle, and rhtl replay reproduces every decision of each
+    from ground_station.recording import iter_messages
+
+    topics = {t for t, _, _, _ in iter_messages(run_dir / "run.mcap")}
+    assert {f"rhtl/{v}/mocap/pose" for v in summary["vehicles"]} <= topics
+    rep = subprocess.run(
+        [sys.executable, "-m", "rhtl.cli", "replay", str(run_dir)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert rep.returncode == 0, rep.stderr
+    doc = json.loads(rep.stdout)
+    assert doc["ok"] and set(doc["by_vehicle"]) == set(summary["vehicles"])
+    assert sum(doc["by_vehicle"].values()) == sum(
+        json.loads((run_dir / v / "summary.json").read_text())["decisions"]
+        for v in summary["vehicles"]
+    )
