@@ -23,6 +23,8 @@ Design decisions and limits:
   planner on it (:mod:`ground_station.fleet_replay`).
 * Only ``--sitl``: flying real vehicles needs a mocap bridge per rigid body and an
   autopilot link per vehicle (the fleet file's ``link`` and ``mocap``), not wired yet.
+* ``--speed`` must be reachable: each vehicle adds about half a core of SITL and a tenth
+  of a core of vision at speed 1 (benchmarks/bench_fleet_run.py).
 * A run is "ok" only if every vehicle's runner ended "ok" and there was no violation:
   a collision, two vehicles in one cell, a request served twice.
 """
