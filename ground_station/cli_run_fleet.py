@@ -194,6 +194,20 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         for v in fleet.vehicles:
             poses[v.name].add_listener(_pose_recorder(recorder, keys.mocap_pose(v.name)))
 
+        claim_pubs = {v: session.declare_publisher(keys.planner_claim(v)) for v in names}
+        decision_pubs = {v: session.declare_publisher(keys.planner_decision(v)) for v in names}
+
+        def publish(fd: FleetDecision) -> None:
+            fleet_decisions.append(fd)
+            claim_pubs[fd.vehicle].put(json.dumps(claim_message(fd, clock.now_s())).encode())
+
+        def decision_sink(name: str) -> Callable[[dict[str, Any]], None]:
+            def sink(doc: dict[str, Any]) -> None:
+                decisions[name].append(doc)
+                decision_pubs[name].put(json.dumps(doc).encode())
+
+            return sink
+
         def journal(doc: dict[str, Any]) -> None:
             recorder.write_json(JOURNAL_TOPIC, doc)  # schema rhtl.Json (SCHEMAS knows it)
 
@@ -213,13 +227,11 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                 session=session, limits=limits, vehicle=v.name,
             )  # fmt: skip
             flights.append(flight)
-            ctl = FleetVehicleController(
-                planner, v.name, clock, lock, fleet_decisions.append, journal=journal
-            )
+            ctl = FleetVehicleController(planner, v.name, clock, lock, publish, journal=journal)
             poses[v.name].add_listener(ctl.on_pose)
             runner = MissionRunner(
                 v.mission, ctl, flight, poses[v.name], observations[v.name], clock,
-                duration_s=args.duration_s, on_decision=decisions[v.name].append,
+                duration_s=args.duration_s, on_decision=decision_sink(v.name),
             )  # fmt: skip
             results[v.name] = runner.result
             runners.append(runner)
@@ -288,6 +300,22 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         )
     print(json.dumps(summary))
     return EXIT_OK if summary["status"] == "ok" else (EXIT_FAILED if failure else EXIT_ABORTED)
+
+
+def claim_message(fd: FleetDecision, t_s: float) -> dict[str, Any]:
+    """What a fleet planner publishes on ``rhtl/<vehicle>/planner/claim`` after a decision:
+    its reservation and its claims (a planner elsewhere would build its book from these)."""
+    d = fd.decision
+    return {
+        "vehicle": fd.vehicle,
+        "t_s": t_s,
+        "cell": list(d.cell),
+        "next_cell": list(d.next_cell),
+        "claims": [[r, list(c)] for r, c in fd.claims],
+        "released": [[r, list(c)] for r, c in fd.released],
+        "served": [[r, list(c)] for r, c in fd.served],
+        "waiting_on": list(fd.waiting_on),
+    }
 
 
 def _pose_recorder(recorder: RunRecorder, topic: str) -> Callable[[MocapPose], None]:

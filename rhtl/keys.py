@@ -45,6 +45,12 @@ def planner_decision(vehicle: str = DEFAULT_VEHICLE) -> str:
     return f"rhtl/{_check(vehicle)}/planner/decision"
 
 
+def planner_claim(vehicle: str = DEFAULT_VEHICLE) -> str:
+    """A fleet planner's claims on service requests, with its reservation (JSON: the
+    vehicle's cell and next cell, live claims, released and served requests, the stamp)."""
+    return f"rhtl/{_check(vehicle)}/planner/claim"
+
+
 def flight_setpoint(vehicle: str = DEFAULT_VEHICLE) -> str:
     """Velocity setpoints sent to the autopilot (JSON), for recording and monitoring."""
     return f"rhtl/{_check(vehicle)}/flight/setpoint"
@@ -88,7 +94,7 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     """Each role's traffic, read from the code that declares the publishers, subscribers and
     queryables (``docs/architecture.md`` lists the call sites):
 
-    * ``ground`` (``rhtl run``): decisions out; poses, observations, the onboard state,
+    * ``ground`` (``rhtl run``): decisions and (a fleet) claims out; poses, observations, the onboard state,
       frames (recorded), the clock and the floor in. The flight interface still runs inside
       ``rhtl run``; its setpoints and status belong to ``onboard`` all the same, so a secured
       ``rhtl run`` keeps them in-process.
@@ -101,10 +107,11 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     """
     pose, frame = mocap_pose(vehicle), camera_frame(vehicle)
     observation, decision = vision_observation(vehicle), planner_decision(vehicle)
+    claim = planner_claim(vehicle)
     setpoint, status = flight_setpoint(vehicle), flight_status(vehicle)
     table = {
         "ground": RoleTraffic(
-            publishes=(decision,),
+            publishes=(decision, claim),
             subscribes=(pose, observation, setpoint, status, frame, sim_clock(), sim_floor()),
         ),
         "onboard": RoleTraffic(publishes=(setpoint, status), subscribes=(pose, sim_clock())),

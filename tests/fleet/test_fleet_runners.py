@@ -4,6 +4,7 @@ floor that checks, at every move, that no vehicle enters a cell another is on.""
 
 from __future__ import annotations
 
+import json
 import threading
 from pathlib import Path
 
@@ -184,3 +185,17 @@ def test_runners_at_once_never_share_a_cell_and_serve_each_request_once(n):
     e["sensed"] = [[x, y, "unsafe" if [x, y] == nxt else lab] for x, y, lab in e["sensed"]]
     bad = replay_journal(planner_for(fleet, meta), tampered)
     assert not bad["ok"] and bad["first_difference"]["entry"] <= i
+
+
+def test_claim_message_carries_the_reservation_and_the_claims():
+    from ground_station.cli_run_fleet import claim_message
+
+    fleet = load_fleet(MISSIONS / "paper_fleet2.toml")
+    planner = FleetPlanner(fleet)
+    grid = fleet.shared.grid
+    window = {c: "free" for c in grid.window((9, 4), (5, 5))} | {(9, 2): "assist"}
+    fd = planner.decide("bravo", (9, 4), window, 12.0)
+    msg = json.loads(json.dumps(claim_message(fd, 12.5)))
+    assert msg["vehicle"] == "bravo" and msg["cell"] == [9, 4] and msg["t_s"] == 12.5
+    assert msg["claims"] == [["assist", [9, 2]]]
+    assert msg["next_cell"] == list(fd.next_cell)
