@@ -18,7 +18,7 @@ Design decisions:
 * Progress goes to stderr, one line a decision; stdout gets the summary JSON at the end.
 * Keeping time at ``--speed 5`` on a small machine: zenoh downsamples camera frames and
   clock ticks on ingress (:func:`~ground_station.run_stack.open_ground_session`), the clock extrapolates between ticks
-  (:mod:`ground_station.sim_clock`), the SITL's pacer slows down instead of bursting
+  (:func:`rhtl.clock_source.follow_sim_clock`), the SITL's pacer slows down instead of bursting
   (its ``--max-lag-ms``), the GIL switch interval is 0.5 ms, this process and
   the SITL run at nice -5 when allowed and the vision process 10 below them. The failsafe
   limits are the flight interface's, in simulated seconds, except link loss: three missed
@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from ground_station.cli_replay import planner_fingerprint
-from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
+from ground_station.mission_runner import MissionRunner, ObservationBuffer, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
 from ground_station.run_stack import (
@@ -52,8 +52,8 @@ from ground_station.run_summary import (
     avoid_timeline_from_floor,
     avoid_timeline_from_mission,
     build_summary,
+    percentiles_ms,
 )
-from rhtl import keys
 from rhtl.fleet import Fleet, load_fleet
 from rhtl.mission import (
     Mission,
@@ -62,6 +62,7 @@ from rhtl.mission import (
     require_camera,
     require_flight_triggers,
 )
+from rhtl.pose_stream import PoseStream
 from rhtl.processes import ProcessSupervisor, terminate_on_sigterm
 
 log = logging.getLogger(__name__)
@@ -161,7 +162,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     wall0 = time.monotonic()
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     result = RunResult()
-    poses = PoseTracker(mission.grid)  # replaced once the clock exists
+    poses = PoseStream(keep=1)  # replaced once the clock exists
     recorder: RunRecorder | None = None
     stack: Stack | None = None
     flight: Any = None
@@ -173,7 +174,9 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
         with terminate_on_sigterm():
             try:
                 stack = start_stack(args, args.mission_path, sup)
-                poses = PoseTracker(mission.grid, restamp_clock=None if args.sitl else stack.clock)
+                poses = PoseStream(
+                    stack.clock, keep=200_000, restamp_clock=None if args.sitl else stack.clock
+                )
                 observations = ObservationBuffer(restamp_clock=None if args.sitl else stack.clock)
                 (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
                 recorder = RunRecorder(run_dir / RECORDING_NAME, stack.clock)
@@ -182,7 +185,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     "run",
                     {
                         "heuristic": args.heuristic,
-                        "speed": args.speed,
+                        "speed": str(args.speed),
                         "duration_s": str(args.duration_s),
                         "mode": "sitl" if args.sitl else "autopilot",
                         "mission": mission.name,
@@ -204,7 +207,8 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 subscribe_inputs(stack, poses, observations, floor)
                 stack.pose_source.add_listener(recorder.write_pose)
                 wait_inputs(sup, poses, observations, args.startup_timeout_s, need_vision=True)
-                flight = make_flight(mission, stack, args, run_dir, poses)
+                flight = make_flight(args.mission_path, stack, args, run_dir, sup)
+                (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
                 recorder.write_json(RUN_TOPIC, {"event": "take_off", "t_s": stack.clock.now_s()})
                 runner = MissionRunner(
                     mission,
@@ -280,12 +284,11 @@ def _raise_priority() -> None:
 
 
 def _decision_sink(recorder: RunRecorder, session: Any):
-    key = keys.planner_decision()
+    """Decisions go to the recording; the flight interface gets its typed command from the
+    :class:`rhtl.onboard_client.OnboardClient` on :func:`rhtl.keys.planner_decision`."""
 
     def sink(doc: dict[str, Any]) -> None:
         recorder.write_decision(doc)
-        with contextlib.suppress(Exception):
-            session.put(key, json.dumps(doc, separators=(",", ":")).encode())
 
     return sink
 
@@ -315,11 +318,26 @@ def _flight_stats(flight: Any) -> tuple[float | None, list[Any]]:
     ]
 
 
+FLIGHT_TIMING = (
+    "setpoint_period_ms_p50", "setpoint_period_ms_p99", "setpoint_jitter_ms",
+    "mocap_to_setpoint_ms_p50", "mocap_to_setpoint_ms_p99", "setpoint_compute_ms_p99",
+    "decision_to_setpoint_ms_p50", "decision_to_setpoint_ms_p99", "max_excursion_m",
+    "setpoints_sent",
+)  # fmt: skip
+
+
+def _flight_timing(flight: Any) -> dict[str, Any]:
+    """The flight interface's timing figures as the onboard process last reported them."""
+    stats = getattr(flight, "stats", None) if flight is not None else None
+    doc = stats if isinstance(stats, dict) else {}
+    return {k: doc.get(k) for k in FLIGHT_TIMING}
+
+
 def _summarise(
     args: RunArgs,
     mission: Mission,
     result: RunResult,
-    poses: PoseTracker,
+    poses: PoseStream,
     floor: list[Any],
     flight: Any,
     wall0: float,
@@ -350,16 +368,18 @@ def _summarise(
         deferred=result.deferred,
         extra={
             "heuristic": args.heuristic,
-            "speed": args.speed,
+            "speed": str(args.speed),
             "decisions": len(result.decisions),
             "t_takeoff_s": None if result.t_takeoff_s is None else round(result.t_takeoff_s, 3),
             "flight_s": None if result.t_end_s is None else round(result.t_end_s - t0, 3),
             "truth": "sitl floor" if floor else "mission file",
+            "flight": _flight_timing(flight),
+            "planner_cpu_ms": percentiles_ms(result.planner_cpu_ms),
         },
     )
 
 
-def _plot(mission: Mission, result: RunResult, poses: PoseTracker, run_dir: Path) -> None:
+def _plot(mission: Mission, result: RunResult, poses: PoseStream, run_dir: Path) -> None:
     from ground_station.cli_replay import draw_trajectory, sensed_requests
 
     try:

@@ -45,7 +45,7 @@ from typing import Any
 
 from ground_station.fleet_controller import FleetVehicleController
 from ground_station.fleet_replay import JOURNAL_TOPIC
-from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
+from ground_station.mission_runner import MissionRunner, ObservationBuffer, RunResult
 from ground_station.planner.fleet_planner import FleetDecision, FleetPlanner
 from ground_station.recording import (
     MISSION_ATTACHMENT,
@@ -59,6 +59,7 @@ from rhtl import keys
 from rhtl.clock_source import follow_sim_clock
 from rhtl.fleet import Fleet
 from rhtl.messages import MocapPose
+from rhtl.pose_stream import PoseStream
 from rhtl.processes import ProcessSupervisor, rhtl_argv
 from sitl.testing import free_tcp_port, free_udp_port
 
@@ -101,7 +102,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     n = len(fleet.vehicles)
     names = fleet.names
     results: dict[str, RunResult] = {v: RunResult() for v in names}
-    poses = {v.name: PoseTracker(v.mission.grid) for v in fleet.vehicles}
+    poses = {v.name: PoseStream(keep=1) for v in fleet.vehicles}  # replaced once clocked
     observations = {v: ObservationBuffer() for v in names}
     decisions: dict[str, list[dict[str, Any]]] = {v: [] for v in names}
     fleet_decisions: list[FleetDecision] = []
@@ -121,7 +122,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         endpoint = f"tcp/127.0.0.1:{zport}"
         argv = [str(args.mission_path), "--params", str(param_file("px4")), "--gcs", "none",
                 "--mavlink", f"udpout:127.0.0.1:{mport}", "--zenoh-listen", endpoint,
-                "--speed", args.speed, "--camera-rate", f"{args.camera_rate_hz:g}"]  # fmt: skip
+                "--speed", str(args.speed), "--camera-rate", f"{args.camera_rate_hz:g}"]  # fmt: skip
         if args.seed is not None:
             argv += ["--seed", str(args.seed)]
         sitl = sup.start("sitl", rhtl_argv("sitl", *argv))
@@ -150,9 +151,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                 ),
                 nice=VISION_NICE,
             )
-            subscribers.append(
-                session.declare_subscriber(keys.mocap_pose(v.name), poses[v.name].on_sample)
-            )
+            poses[v.name] = PoseStream(clock, keep=200_000).subscribe(session, v.name)
             subscribers.append(
                 session.declare_subscriber(
                     keys.vision_observation(v.name), observations[v.name].on_sample
@@ -187,15 +186,16 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         recorder.attach(MISSION_ATTACHMENT, args.mission_path.read_bytes())
         recorder.add_metadata(
             "run",
-            {"heuristic": args.heuristic, "speed": args.speed, "fleet": "true",
+            {"heuristic": args.heuristic, "speed": str(args.speed), "fleet": "true",
              "vehicles": ",".join(names), "mode": "sitl", "duration_s": str(args.duration_s),
              **{k: str(x) for k, x in params.items()}},
         )  # fmt: skip
         for v in fleet.vehicles:
             poses[v.name].add_listener(_pose_recorder(recorder, keys.mocap_pose(v.name)))
 
+        # (planner/decision carries FlightCommands to an ``rhtl onboard`` process since issue
+        # 12; the in-process flight interfaces here need none, so only claims go out)
         claim_pubs = {v: session.declare_publisher(keys.planner_claim(v)) for v in names}
-        decision_pubs = {v: session.declare_publisher(keys.planner_decision(v)) for v in names}
 
         def publish(fd: FleetDecision) -> None:
             fleet_decisions.append(fd)
@@ -204,7 +204,6 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         def decision_sink(name: str) -> Callable[[dict[str, Any]], None]:
             def sink(doc: dict[str, Any]) -> None:
                 decisions[name].append(doc)
-                decision_pubs[name].put(json.dumps(doc).encode())
 
             return sink
 
@@ -267,6 +266,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         for b in backends:
             with contextlib.suppress(Exception):
                 b.close()
+        for ps in poses.values():
+            with contextlib.suppress(Exception):
+                ps.close()
         if session is not None:
             stats = sitl_stats(session)
             for s in subscribers:
@@ -328,7 +330,7 @@ def _pose_recorder(recorder: RunRecorder, topic: str) -> Callable[[MocapPose], N
 def fleet_summary(
     fleet: Fleet,
     results: dict[str, RunResult],
-    poses: dict[str, PoseTracker],
+    poses: dict[str, PoseStream],
     fleet_decisions: list[FleetDecision],
     stats: dict[str, Any] | None,
     failure: str,

@@ -9,7 +9,7 @@ motion-capture tracker and vision input), all sharing one ``FleetPlanner``. Desi
   needs that); a decision takes milliseconds, a cell flight seconds.
 * The stamp of a decision (claims and their ``ttl``) is the injected clock's time.
 * Motion capture between decisions keeps the vehicle's reservation on the cell it is
-  really in (:meth:`on_pose`, a ``PoseTracker`` listener).
+  really in (:meth:`on_pose`, a ``PoseStream`` listener).
 * Every :class:`~ground_station.planner.fleet_planner.FleetDecision` goes to
   ``on_fleet_decision`` (a recorder, the claim publisher) outside the lock.
 * A deadlock nobody can break comes back as a ``stuck`` decision (the runner lands that

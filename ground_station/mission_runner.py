@@ -2,8 +2,8 @@
 
 Design decisions:
 
-* The runner is given its parts — the controller, the flight interface, the pose tracker
-  (motion capture), the observation buffer (vision) and the clock — and owns none of the
+* The runner is given its parts — the controller, the flight interface, the pose stream
+  (motion capture, :class:`rhtl.pose_stream.PoseStream`), the observation buffer (vision) and the clock — and owns none of the
   plumbing, so tests drive it with fakes and ``rhtl run`` with the real processes.
 * At every cell: the cell is the one motion capture puts the vehicle in once the flight
   interface reports arrival; the planner senses the **latest vision observation exposed at or
@@ -36,16 +36,18 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from ground_station.planner.controller import Decision
 from ground_station.run_summary import Deferral, Served, Visit
 from rhtl.clock import Clock
-from rhtl.grid import Cell, Grid
+from rhtl.flight import Flight, FlightAborted, FlightError, OnboardLost
+from rhtl.grid import Cell
 from rhtl.messages import MessageError, MocapPose, Observation
 from rhtl.mission import Mission
+from rhtl.pose_stream import PoseStream
 
 log = logging.getLogger(__name__)
 
@@ -112,73 +114,6 @@ def decision_to_json(d: Decision) -> dict[str, Any]:
 
 class Controller(Protocol):
     def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Decision: ...
-
-
-class Flight(Protocol):
-    def take_off(self) -> Any: ...
-
-    def fly_to(self, cell: Cell) -> Any: ...
-
-    def land(self) -> Any: ...
-
-
-class PoseTracker:
-    """The motion-capture track, the latest pose, and listeners; feed with :meth:`on_pose`
-    (or :meth:`on_sample` from a zenoh subscriber). It is also the flight interface's pose
-    source (``latest``, ``latest_with_wall_time``, ``add_listener``).
-
-    ``restamp_clock``: on a real flight the Optitrack bridge stamps poses with its own wall
-    clock, whose origin is not ours; the tracker then re-stamps every pose with the mission
-    clock at arrival, so staleness (``now - t_s``) and the recording share one time base."""
-
-    def __init__(self, grid: Grid, keep: int = 200_000, restamp_clock: Clock | None = None) -> None:
-        self.grid = grid
-        self.track: deque[MocapPose] = deque(maxlen=keep)
-        self.restamp_clock = restamp_clock
-        self._cond = threading.Condition()
-        self._wall_s = 0.0
-        self._listeners: list[Callable[[MocapPose], None]] = []
-
-    def add_listener(self, fn: Callable[[MocapPose], None]) -> None:
-        self._listeners.append(fn)
-
-    def on_pose(self, pose: MocapPose) -> None:
-        if self.restamp_clock is not None:
-            pose = MocapPose(
-                self.restamp_clock.now_s(), pose.pos_enu_m, pose.quat_enu_flu_wxyz, pose.seq
-            )
-        with self._cond:
-            self.track.append(pose)
-            self._wall_s = time.monotonic()
-            self._cond.notify_all()
-        for fn in self._listeners:
-            fn(pose)
-
-    def on_sample(self, sample: Any) -> None:
-        try:
-            pose = MocapPose.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.debug("bad pose: %s", exc)
-            return
-        self.on_pose(pose)
-
-    def latest(self) -> MocapPose | None:
-        with self._cond:
-            return self.track[-1] if self.track else None
-
-    def latest_with_wall_time(self) -> tuple[MocapPose | None, float]:
-        """The latest pose and the ``time.monotonic()`` at which it arrived."""
-        with self._cond:
-            return (self.track[-1] if self.track else None), self._wall_s
-
-    def wait_first(self, timeout_wall_s: float) -> MocapPose | None:
-        with self._cond:
-            self._cond.wait_for(lambda: bool(self.track), timeout_wall_s)
-            return self.track[-1] if self.track else None
-
-    def cell(self) -> Cell | None:
-        p = self.latest()
-        return None if p is None else self.grid.cell_at_enu_m(p.pos_enu_m[0], p.pos_enu_m[1])
 
 
 class ObservationBuffer:
@@ -251,7 +186,8 @@ class RunResult:
     served: list[Served] = field(default_factory=list)
     deferred: list[Deferral] = field(default_factory=list)
     visited: list[Visit] = field(default_factory=list)
-    planner_ms: list[float] = field(default_factory=list)
+    planner_ms: list[float] = field(default_factory=list)  # wall time of each decision
+    planner_cpu_ms: list[float] = field(default_factory=list)  # its thread's CPU time
     decisions: list[dict[str, Any]] = field(default_factory=list)
     t_takeoff_s: float | None = None
     t_end_s: float | None = None
@@ -265,7 +201,7 @@ class MissionRunner:
         mission: Mission,
         controller: Controller,
         flight: Flight,
-        poses: PoseTracker,
+        poses: PoseStream,
         observations: ObservationBuffer,
         clock: Clock,
         *,
@@ -305,12 +241,19 @@ class MissionRunner:
         try:
             try:
                 self.flight.take_off()
-            except RuntimeError as exc:  # FlightAborted: refused arming, take-off, offboard
+            except FlightError as exc:  # refused arming, take-off, offboard; onboard lost
                 res.status, res.reason = "failed", f"take-off: {exc}"
                 log.error(res.reason)
                 return res
             res.t_takeoff_s = self.clock.now_s()
-            self._loop()
+            try:
+                self._loop()
+            except OnboardLost as exc:  # the planner cannot fly what it decides: stop
+                res.status, res.reason = "failed", f"flight interface lost: {exc}"
+                log.error(res.reason)
+            except FlightAborted as exc:  # a failsafe while hovering
+                res.status, res.reason = "aborted", f"flight: {exc}"
+                log.error(res.reason)
         except KeyboardInterrupt:
             res.status, res.reason = "interrupted", "interrupted by the user"
             raise
@@ -349,10 +292,11 @@ class MissionRunner:
                 return
             used_obs_t = obs.t_s
             sensed = sensed_window(self.mission, cell, obs)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             decision = self.controller.decide(cell, sensed)
             plan_ms = (time.perf_counter() - t0) * 1e3
             res.planner_ms.append(plan_ms)
+            res.planner_cpu_ms.append((time.thread_time() - c0) * 1e3)
             now = self.clock.now_s()
             doc = {
                 "step": step,
@@ -381,9 +325,7 @@ class MissionRunner:
                     log.info(
                         "no feasible plan at %s with unknown cells in view; sensing again", cell
                     )
-                    hold = getattr(self.flight, "hold", None)
-                    if hold is not None:
-                        hold(self.hover_s)
+                    self.flight.hold(self.hover_s)
                     continue
             retry_until = None
             if doc["status"] != "ok":
@@ -393,17 +335,18 @@ class MissionRunner:
             nxt = doc["next_cell"]
             if nxt is None or tuple(nxt) == cell:
                 # hover (the flight interface holds the cell); decide again on a fresh observation
-                hold = getattr(self.flight, "hold", None)
-                if hold is not None:
-                    hold(self.hover_s)
+                self.flight.hold(self.hover_s)
                 continue
             try:
-                reached = self.flight.fly_to((nxt[0], nxt[1]))
-            except RuntimeError as exc:  # FlightAborted: a failsafe has started a landing
+                target = doc["target_cell"]
+                reached = self.flight.fly_to(
+                    (nxt[0], nxt[1]), target=None if target is None else (target[0], target[1])
+                )
+            except FlightAborted as exc:  # a failsafe has started a landing
                 res.status, res.reason = "aborted", f"flight: {exc}"
                 log.error("flight aborted on the way to %s: %s", nxt, exc)
                 return
-            arrival_t = float(getattr(reached, "t_s", self.clock.now_s()))
+            arrival_t = reached.t_s
             commanded = (nxt[0], nxt[1])
             cell, pose = self._mocap_cell(commanded)
             if cell != commanded:
@@ -426,12 +369,3 @@ class MissionRunner:
             + "".join(f"  deferred {x['request']} at {x['cell']}" for x in doc["deferred"])
             + ("" if doc["status"] == "ok" else f"  {doc['status'].upper()}: {doc['reason']}")
         )
-
-
-def served_in_order(decisions: Sequence[Mapping[str, Any]]) -> list[Served]:
-    """The served requests of a list of recorded decisions."""
-    return [
-        Served(r, (d["input_cell"][0], d["input_cell"][1]), float(d["t_s"]))
-        for d in decisions
-        for r in d.get("serviced", [])
-    ]

@@ -25,6 +25,7 @@ import sys
 import threading
 import time
 
+from rhtl.cli_options import parse_speed
 from rhtl.fleet import load_fleet
 from rhtl.mission import MissionError, require_flight_triggers
 from rhtl.zenoh_config import make_config, open_session
@@ -46,17 +47,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _speed(text: str) -> float | None:
-    if text == "max":
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a positive number or 'max', got {text!r}"
-        ) from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number or 'max', got {text!r}")
-    return v
+    """``--speed``: :func:`rhtl.cli_options.parse_speed`; None is ``max``."""
+    return parse_speed(text).factor
 
 
 def _window(text: str) -> tuple[float, float]:

@@ -37,11 +37,13 @@ from typing import Any
 import numpy as np
 
 from rhtl import keys
+from rhtl.cli_options import add_vehicle_option
 from rhtl.colors import hex_rgb
 from rhtl.grid import Cell
 from rhtl.messages import CameraFrame
 from rhtl.mission import Mission, MissionError, load_mission, require_camera
 from rhtl.mission_fields import FieldReader
+from vision.errors import VisionError
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +54,7 @@ MAX_POSE_WAIT_S = 1.0  # a frame waits this long (capture time) for a pose after
 MAX_WAITING = 300
 
 
-class UsageError(ValueError):
+class UsageError(VisionError, ValueError):
     """Bad command-line input; ``str()`` is the one-line message."""
 
 
@@ -274,7 +276,7 @@ def main(argv: list[str]) -> int:
     p.add_argument(
         "--save", type=Path, metavar="DIR", help="live: keep the frames in --frames format"
     )
-    p.add_argument("--vehicle", default=keys.DEFAULT_VEHICLE)
+    add_vehicle_option(p)
     try:
         a = p.parse_args(argv)
         if a.count < 1 or not a.timeout_s > 0:

@@ -26,14 +26,16 @@ import threading
 from pathlib import Path
 
 from rhtl import keys
+from rhtl.cli_options import add_vehicle_option, add_zenoh_options
 from rhtl.fleet import load_fleet
 from rhtl.messages import CameraIntrinsics
 from rhtl.mission import Mission, MissionError, require_camera
+from vision.errors import VisionError
 
 log = logging.getLogger(__name__)
 
 
-class UsageError(ValueError):
+class UsageError(VisionError, ValueError):
     """Bad command-line input; ``str()`` is the one-line message."""
 
 
@@ -146,16 +148,12 @@ def process_main(argv: list[str]) -> int:
         "rhtl vision calibrate M (--frames DIR | --zenoh-connect EP): learn the colours",
     )
     p.add_argument("mission", help="mission TOML (grid, sensing window, colours)")
-    p.add_argument("--zenoh-connect", action="append", default=[], metavar="LOCATOR")
-    p.add_argument(
-        "--zenoh-listen",
-        action="append",
-        default=[],
-        metavar="LOCATOR",
-        help="default tcp/127.0.0.1:0: an ephemeral port, so that peers which only connect "
-        "(to the SITL) learn it by gossip and reach us; two connect-only peers never meet",
+    add_zenoh_options(
+        p,
+        listen_help="default tcp/127.0.0.1:0: an ephemeral port, so that peers which only "
+        "connect (to the SITL) learn it by gossip and reach us; two connect-only peers never meet",
     )
-    p.add_argument("--vehicle", default=keys.DEFAULT_VEHICLE)
+    add_vehicle_option(p)
     p.add_argument("--fusion-frames", type=int, default=3, help="temporal vote window (frames)")
     a = p.parse_args(argv)
     if a.fusion_frames < 1:

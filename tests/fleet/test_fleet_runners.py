@@ -13,12 +13,13 @@ from fleet_oracle import violates_photo_upload
 
 from ground_station.fleet_controller import FleetVehicleController
 from ground_station.fleet_replay import planner_for, replay_journal
-from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker
+from ground_station.mission_runner import MissionRunner, ObservationBuffer
 from ground_station.planner.fleet_planner import FleetPlanner
 from rhtl.clock import ManualClock
 from rhtl.fleet import load_fleet
 from rhtl.messages import CellObservation, MocapPose, Observation
 from rhtl.mission import AfterVisit
+from rhtl.pose_stream import PoseStream
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 
@@ -90,7 +91,7 @@ class FakeVehicle:
             self.w.clock.advance(0.1)
             self._sense()
 
-    def fly_to(self, cell):
+    def fly_to(self, cell, target=None):
         with self.w.lock:
             here = self.w.cells[self.name]
             assert abs(cell[0] - here[0]) + abs(cell[1] - here[1]) == 1
@@ -114,7 +115,7 @@ def test_runners_at_once_never_share_a_cell_and_serve_each_request_once(n):
     journal: list[dict] = []
     runners, threads, errors = [], [], []
     for v in fleet.vehicles:
-        poses, obs = PoseTracker(v.mission.grid), ObservationBuffer()
+        poses, obs = PoseStream(keep=200_000), ObservationBuffer()
         ctl = FleetVehicleController(planner, v.name, clock, lock, journal=journal.append)
         poses.add_listener(ctl.on_pose)
         runner = MissionRunner(
