@@ -15,8 +15,11 @@ with ``--plot``, ``DIR/trajectory.png`` (each vehicle in its own colour).
 
 Design decisions and limits:
 
-* The flight interface runs in this process, as for one vehicle (issue 12 moves it into an
-  ``rhtl onboard`` process per vehicle; then this module starts those instead).
+* The flight interfaces run in this process. Since issue 12 a one-vehicle ``rhtl run``
+  drives an ``rhtl onboard`` child over zenoh instead; the fleet has not switched yet (one
+  ``rhtl onboard FLEET.toml --vehicle NAME`` per vehicle and an ``OnboardClient(vehicle=…)``
+  each, once ``rhtl onboard`` reads a fleet file and its preflight knows the fleet's
+  parameter sets).
 * ``DIR/run.mcap`` holds the mission, every vehicle's motion capture
   (``rhtl/<name>/mocap/pose``) and the fleet journal (every decision with its inputs, every
   reservation move, in the planner's order); ``rhtl replay DIR`` re-runs a fresh fleet
