@@ -46,6 +46,12 @@ def planner_decision(vehicle: str = DEFAULT_VEHICLE) -> str:
     return f"rhtl/{_check(vehicle)}/planner/decision"
 
 
+def planner_claim(vehicle: str = DEFAULT_VEHICLE) -> str:
+    """A fleet planner's claims on service requests, with its reservation (JSON: the
+    vehicle's cell and next cell, live claims, released and served requests, the stamp)."""
+    return f"rhtl/{_check(vehicle)}/planner/claim"
+
+
 def planner_heartbeat(vehicle: str = DEFAULT_VEHICLE) -> str:
     """The planner is alive (:class:`rhtl.onboard_messages.PlannerHeartbeat`)."""
     return f"rhtl/{_check(vehicle)}/planner/heartbeat"
@@ -105,9 +111,9 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     """Each role's traffic, read from the code that declares the publishers, subscribers and
     queryables (``docs/architecture.md`` lists the call sites):
 
-    * ``ground`` (``rhtl run``, ``rhtl fly``): decisions and planner heartbeats out; poses,
-      observations, the onboard state, arrivals, setpoints and status, frames (recorded),
-      the clock and the floor in.
+    * ``ground`` (``rhtl run``, ``rhtl fly``): decisions, planner heartbeats and (a fleet)
+      claims out; poses, observations, the onboard state, arrivals, setpoints and status,
+      frames (recorded), the clock and the floor in.
     * ``onboard`` (``rhtl onboard``, the flight interface): state, arrivals, setpoints and
       status out; decisions, planner heartbeats, poses and the clock in.
     * ``vision``: observations out; poses and frames in.
@@ -117,13 +123,14 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     """
     pose, frame = mocap_pose(vehicle), camera_frame(vehicle)
     observation, decision = vision_observation(vehicle), planner_decision(vehicle)
+    claim = planner_claim(vehicle)
     setpoint, status = flight_setpoint(vehicle), flight_status(vehicle)
     heartbeat, state, arrival = (
         planner_heartbeat(vehicle), onboard_state(vehicle), onboard_arrival(vehicle)
     )  # fmt: skip
     table = {
         "ground": RoleTraffic(
-            publishes=(decision, heartbeat),
+            publishes=(decision, heartbeat, claim),
             subscribes=(
                 *(pose, observation, setpoint, status, state, arrival, frame),
                 *(sim_clock(), sim_floor()),

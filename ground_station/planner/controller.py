@@ -55,7 +55,7 @@ Design decisions:
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -161,6 +161,7 @@ class RecedingHorizonController:
         to_buchi: Callable[[str], Buchi] | None = None,
         to_dfa: Callable[[str], Dfa] | None = None,
         stuck_repeats: int = STUCK_REPEATS,
+        no_reentry: bool = False,
     ) -> None:
         if heuristic not in HEURISTICS:
             raise ValueError(f"heuristic must be one of {HEURISTICS}, got {heuristic!r}")
@@ -171,6 +172,11 @@ class RecedingHorizonController:
         self.mission = mission
         self.heuristic = heuristic
         self.stuck_repeats = stuck_repeats
+        # T's self-loops model *staying* on a static cell; a vehicle that has left it and
+        # came back would put the request in the word twice (p, ¬p, p), which is not the
+        # stutter the Büchi automaton read. One vehicle almost never does that; a fleet
+        # (waiting, stepping aside) does, so its planners refuse it
+        self.no_reentry = no_reentry
         self._count_local_length = heuristic == "adaptive"
         self._defers = heuristic == "adaptive"  # the paper aborts instead (line 22)
         self._static_label = mission.static_label
@@ -206,22 +212,24 @@ class RecedingHorizonController:
         self._served = ServedRequests(self._service)
 
     # ------------------------------------------------------------------ online part
-    def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Decision:
-        """One iteration of Alg. 3 (lines 7-24) with the vehicle at ``cell``."""
+    def decide(
+        self, cell: Cell, sensed: Mapping[Cell, str], *, blocked: frozenset[Cell] = frozenset()
+    ) -> Decision:
+        """One iteration of Alg. 3 (lines 7-24) with the vehicle at ``cell``. ``blocked``
+        (a fleet, :mod:`~ground_station.planner.fleet_planner`): cells other vehicles hold
+        or have committed to, left out of U for this decision only (static cells too)."""
         m = self.mission
         if not m.grid.contains(cell):
             raise ValueError(f"cell {cell} is outside the {m.grid.size[0]}x{m.grid.size[1]} grid")
         as_sensed, unknown, known = self._read_window(cell, sensed)
         served, labels = self._served.visit(cell, as_sensed, known)
-        window = build_window(cell, m.vehicle.sensing, m.grid, self._qt_set, labels, unknown)
+        window = build_window(
+            cell, m.vehicle.sensing, m.grid, self._qt_set, labels, unknown, blocked
+        )
         if isinstance(self.metric, KnownMap):
             avoid_cells = [c for c, r in labels.items() if r in self._avoid]
             seen = [c for c in window.all_cells if c not in unknown]
-            if self.metric.observe(avoid_cells, seen):
-                ts = build_transition_system(m, self.metric)
-                if ts.weights != self.ts.weights:  # re-weight G only when T changed
-                    self.ts = ts
-                    self.pot = potential(self.g, ts)
+            self.learn(avoid_cells, seen)
         static = self._static_label.get(cell)
         serviced = ((static,) if static is not None else ()) + served
         g_before = self.g_cur
@@ -247,7 +255,7 @@ class RecedingHorizonController:
         d_plan, plan, g_next = best
         if plan.next_cell == g_next[0]:
             self.g_cur = g_next  # line 23
-        status, reason = self._progress(cell, g_before, labels, unknown)
+        status, reason = self._progress(cell, g_before, labels, unknown | window.blocked)
         return Decision(
             cell=cell,
             next_cell=plan.next_cell,
@@ -260,6 +268,22 @@ class RecedingHorizonController:
             deferred=deferred,
             local_plan=plan.cells(),
         )
+
+    def learn(self, avoid_cells: Iterable[Cell], seen_cells: Iterable[Cell]) -> bool:
+        """Record a sensing in the known map (adaptive mode; the paper's metric learns
+        nothing): ``avoid_cells`` hold an avoidance request, the other ``seen_cells`` were
+        seen without one. :meth:`decide` calls it with the vehicle's own window; a fleet
+        calls it with the other vehicles' (shared observations). Re-weights G when T's
+        weights change. Returns True when some distance changed."""
+        if not isinstance(self.metric, KnownMap):
+            return False
+        if not self.metric.observe(avoid_cells, seen_cells):
+            return False
+        ts = build_transition_system(self.mission, self.metric)
+        if ts.weights != self.ts.weights:  # re-weight G only when T changed
+            self.ts = ts
+            self.pot = potential(self.g, ts)
+        return True
 
     def memory(self) -> tuple:
         """Everything :meth:`decide` depends on besides its inputs, hashable (for tests
@@ -327,6 +351,8 @@ class RecedingHorizonController:
             c_next = g_next[0]
             if f == INF or (c_cur, c_next) not in self.ts.weights:
                 continue
+            if self.no_reentry and c_next == c_cur and window.center != c_cur:
+                continue  # left c_cur: its self-loop means staying, not coming back
             if c_next not in best_for_cell:
                 variant = c_next if window.contains(c_next) else None
                 plans = plans_by_variant.get(variant)
@@ -334,6 +360,8 @@ class RecedingHorizonController:
                     u = build_local_system(window, c_cur, c_next)
                     plans = list(search_local_product(u, tables).values())
                     plans_by_variant[variant] = plans
+                if self.no_reentry and c_next == c_cur:
+                    plans = [p for p in plans if p.next_cell == c_cur]  # stay, never go and return
                 dists = self.metric.distances([p.end_cell for p in plans], c_next)
                 if self._count_local_length:
                     cands = [
@@ -425,6 +453,8 @@ class RecedingHorizonController:
             return None
         if c.g_next not in self.g.successors[self.g_cur] or self.pot.fd[c.g_next] == INF:
             return None
+        if self.no_reentry and c.g_next[0] == self.g_cur[0]:
+            return None  # a plan back to the cell it is leaving (see __init__)
         remaining = c.path[1:]
         on_path = set(remaining)
         pending = {(pc, r) for pc, r in c.serves if pc in on_path}
@@ -437,7 +467,12 @@ class RecedingHorizonController:
                 return None  # a request the plan does not serve: plan afresh
         known_avoid = self.metric.avoid_cells if isinstance(self.metric, KnownMap) else frozenset()
         for pc in remaining:
-            if pc in known_avoid or pc in unknown or labels.get(pc) in self._avoid:
+            if (
+                pc in known_avoid
+                or pc in unknown
+                or pc in window.blocked
+                or labels.get(pc) in self._avoid
+            ):
                 return None
         self._commit = _Commitment(remaining, c.serves, c.g_next, c.d_plan)
         plan = LocalPlan(end_cell=remaining[-1], length=len(remaining), next_cell=remaining[0])

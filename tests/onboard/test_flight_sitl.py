@@ -85,27 +85,26 @@ def test_px4_flies_a_path_with_turns_inside_current_union_target(tmp_path: Path)
     assert armed_seen
     assert kinds.get("SET_POSITION_TARGET_LOCAL_NED", 0) >= 0.9 * stats.setpoints_sent
     assert kinds.get("ODOMETRY", 0) > 100 and kinds.get("LOCAL_POSITION_NED", 0) > 10
-    dump = shutil.which("mavlogdump.py")
-    if dump:
-        out = subprocess.run(
-            [sys.executable, dump, "--types", "COMMAND_ACK", str(tlog)],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-        assert out.returncode == 0 and "COMMAND_ACK" in out.stdout
+    dump = _tool("mavlogdump.py", "--types", "COMMAND_ACK", str(tlog))
+    assert dump is None or "COMMAND_ACK" in dump
     # what a ground station shows: the vehicle's modes, VFR_HUD; no GNSS fix indoors, so
     # mavflighttime.py (which reads only GPS_RAW_INT with a 3D fix) finds no flight
     assert kinds.get("VFR_HUD", 0) > 5 and kinds.get("GPS_RAW_INT", 0) > 0
     modes = _tool("mavflightmodes.py", str(tlog))
-    assert modes is None or ("OFFBOARD" in modes and "AUTO.LAND" in modes)
+    # mavflightmodes prints PX4's modes by their last part (AUTO.LAND -> LAND)
+    assert modes is None or ("OFFBOARD" in modes and re.search(r"^LAND\b", modes, re.M))
     flight = _tool("mavflighttime.py", "--groundspeed", "0.2", str(tlog))
     assert flight is None or "Total time in air: 0:00" in flight
 
 
 def _tool(name: str, *args: str) -> str | None:
-    """stdout of one of pymavlink's log tools (None if it is not installed)."""
-    path = shutil.which(name)
+    """stdout of one of pymavlink's log tools (None if it is not installed).
+
+    Looked for beside the interpreter first: CI runs ``venv/bin/python -m pytest`` without
+    activating the venv, so the tools are not on PATH there.
+    """
+    beside = Path(sys.executable).parent / name
+    path = str(beside) if beside.exists() else shutil.which(name)
     if path is None:
         return None
     out = subprocess.run([sys.executable, path, *args], capture_output=True, text=True, timeout=60)
