@@ -22,9 +22,12 @@ blocking forever, and any clock raises :class:`ClockClosed` once closed.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Protocol
+
+log = logging.getLogger(__name__)
 
 
 class ClockClosed(RuntimeError):
@@ -79,6 +82,24 @@ class EpochClock(WallClock):
 
     def now_s(self) -> float:
         return time.time()
+
+
+MAX_TICK_JUMP_S = 5.0
+
+
+def tick_refused(last_t_s: float | None, t_s: float, max_jump_s: float = MAX_TICK_JUMP_S) -> str:
+    """Why a remote clock tick must not move a follower ("" if it may): a time that goes
+    backwards, or forward by more than ``max_jump_s`` of simulated time since the last
+    accepted tick (a SITL publishes a tick every physics step; zenoh's ingress downsampling
+    leaves one at least every 1/CLOCK_MAX_WALL_HZ wall seconds, far below the bound at any
+    real-time factor rhtl runs at). The first tick is bounded by the decoder only."""
+    if last_t_s is None:
+        return ""
+    if t_s < last_t_s:
+        return f"clock tick {t_s:.3f} s goes back from {last_t_s:.3f} s"
+    if t_s - last_t_s > max_jump_s:
+        return f"clock tick {t_s:.3f} s jumps {t_s - last_t_s:.3f} s ahead (bound {max_jump_s} s)"
+    return ""
 
 
 class _ConditionClock:
@@ -145,8 +166,15 @@ class FollowerClock(_ConditionClock):
         self.speed = 1.0
         self._started = threading.Event()
         self._last_tick_wall = time.monotonic()
+        self.ticks_refused = 0
 
     def update(self, t_s: float, speed: float = 1.0) -> None:
+        why = tick_refused(self._t if self._started.is_set() else None, t_s)
+        if why and t_s != self._t:
+            self.ticks_refused += 1
+            if self.ticks_refused in (1, 10, 100) or self.ticks_refused % 1000 == 0:
+                log.warning("%s: refused (%d so far)", why, self.ticks_refused)
+            return
         self.speed = speed
         self._last_tick_wall = time.monotonic()
         self._started.set()
@@ -206,9 +234,16 @@ class ExtrapolatingFollowerClock:
         self._returned = 0.0
         self._started = threading.Event()
         self._closed = threading.Event()
+        self.ticks_refused = 0
 
     def update(self, t_s: float, speed: float = 1.0) -> None:
         with self._lock:
+            why = tick_refused(self._tick_t if self._started.is_set() else None, t_s)
+            if why and t_s != self._tick_t:
+                self.ticks_refused += 1
+                if self.ticks_refused in (1, 10, 100) or self.ticks_refused % 1000 == 0:
+                    log.warning("%s: refused (%d so far)", why, self.ticks_refused)
+                return
             if t_s >= self._tick_t:
                 self._tick_t = t_s
                 self._tick_wall = time.monotonic()

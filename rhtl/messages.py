@@ -6,6 +6,15 @@ a 4-byte magic and a version byte; camera frames are a struct header followed by
 BGR pixels; low-rate messages (observations, floor truth) are UTF-8 JSON. A message that
 does not decode raises :class:`MessageError`, never anything else.
 
+Validation at the door (input from the network is hostile until validated): a binary
+message must have exactly its length, its magic and its version byte (:data:`WIRE_VERSION`);
+every number must be finite and within the bounds below (times within ±:data:`MAX_TIME_S`,
+positions within :data:`MAX_POS_M`, unit quaternions to within :data:`QUAT_NORM_TOL`,
+camera sizes up to :data:`MAX_IMAGE_SIDE`, cells within :data:`MAX_CELL_INDEX`, confidences
+in [0, 1], at most :data:`MAX_JSON_CELLS` cells and :data:`MAX_JSON_BYTES` bytes of JSON).
+The bounds are sanity bounds on the wire, not the mission's: the flight interface and the
+runner still check poses against the grid and time against the clock.
+
 Conventions: times are seconds on the mission clock (the SITL's simulated clock, or the
 wall clock on a real flight) and named ``t_s``; positions are ENU metres in the motion-
 capture frame (``pos_enu_m``); quaternions are **(w, x, y, z)** and rotate the body frame
@@ -15,6 +24,7 @@ FLU (x forward, y left, z up) into ENU (``quat_enu_flu_wxyz``).
 from __future__ import annotations
 
 import json
+import math
 import struct
 from dataclasses import dataclass
 from typing import Any
@@ -29,10 +39,39 @@ class MessageError(ValueError):
     """Bytes that are not the expected message."""
 
 
-def _unpack(fmt: struct.Struct, magic: bytes, data: bytes, what: str) -> tuple[Any, ...]:
-    if len(data) < fmt.size or data[:4] != magic:
-        raise MessageError(f"not a {what} message ({len(data)} bytes)")
-    return fmt.unpack_from(data)
+WIRE_VERSION = 1
+MAX_TIME_S = 1e10  # an epoch second in 2286: anything beyond is not a time
+MAX_POS_M = 1e4
+QUAT_NORM_TOL = 0.05
+MAX_SPEED_FACTOR = 1e4  # --speed above this is not a real-time factor
+MAX_IMAGE_SIDE = 8192
+MAX_CELL_INDEX = 100_000
+MAX_JSON_CELLS = 100_000
+MAX_JSON_BYTES = 4 << 20
+MAX_LABEL_CHARS = 64
+MAX_SEQ = 2**63
+
+
+def _unpack(
+    fmt: struct.Struct, magic: bytes, data: bytes, what: str, exact: bool = True
+) -> tuple[Any, ...]:
+    n = len(data)
+    if n < fmt.size or (exact and n != fmt.size) or bytes(data[:4]) != magic:
+        raise MessageError(f"not a {what} message ({n} bytes, expected {fmt.size})")
+    fields = fmt.unpack_from(data)
+    if fields[1] != WIRE_VERSION:
+        raise MessageError(f"{what} message of version {fields[1]}, expected {WIRE_VERSION}")
+    return fields
+
+
+def _finite(x: float, what: str, bound: float) -> float:
+    if not math.isfinite(x) or abs(x) > bound:
+        raise MessageError(f"{what} = {x!r}: expected a finite number within ±{bound:g}")
+    return x
+
+
+def _time(x: float, what: str) -> float:
+    return _finite(x, what, MAX_TIME_S)
 
 
 # ----------------------------------------------------------------------------- pose
@@ -55,6 +94,16 @@ class MocapPose:
     @classmethod
     def from_bytes(cls, data: bytes) -> MocapPose:
         _, _, seq, t, px, py, pz, qw, qx, qy, qz = _unpack(_POSE, b"RPOS", data, "pose")
+        _time(t, "pose t_s")
+        for name, v in (("x", px), ("y", py), ("z", pz)):
+            _finite(v, f"pose pos_enu_m.{name}", MAX_POS_M)
+        for v in (qw, qx, qy, qz):
+            _finite(v, "pose quaternion component", 1.0 + QUAT_NORM_TOL)
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if abs(norm - 1.0) > QUAT_NORM_TOL:
+            raise MessageError(f"pose quaternion of norm {norm:.3f}: expected a unit quaternion")
+        if seq >= MAX_SEQ:
+            raise MessageError(f"pose seq {seq}: expected below 2^63")
         return cls(t_s=t, pos_enu_m=(px, py, pz), quat_enu_flu_wxyz=(qw, qx, qy, qz), seq=seq)
 
 
@@ -77,6 +126,10 @@ class ClockTick:
     @classmethod
     def from_bytes(cls, data: bytes) -> ClockTick:
         _, _, t, speed = _unpack(_CLOCK, b"RCLK", data, "clock")
+        if not math.isfinite(t) or not 0.0 <= t <= MAX_TIME_S:
+            raise MessageError(f"clock t_s = {t!r}: expected a finite time in [0, {MAX_TIME_S:g}]")
+        if not math.isfinite(speed) or not 0.0 <= speed <= MAX_SPEED_FACTOR:
+            raise MessageError(f"clock speed = {speed!r}: expected 0 (max) .. {MAX_SPEED_FACTOR:g}")
         return cls(t_s=t, speed=speed)
 
 
@@ -123,7 +176,19 @@ class CameraFrame:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> CameraFrame:
-        _, _, seq, t, w, h, fx, fy, cx, cy = _unpack(_FRAME, b"RFRM", data, "camera frame")
+        _, _, seq, t, w, h, fx, fy, cx, cy = _unpack(
+            _FRAME, b"RFRM", data, "camera frame", exact=False
+        )
+        _time(t, "camera frame t_s")
+        if not (1 <= w <= MAX_IMAGE_SIDE and 1 <= h <= MAX_IMAGE_SIDE):
+            raise MessageError(f"camera frame of {w}x{h}: expected 1..{MAX_IMAGE_SIDE} a side")
+        for name, v, lim in (("fx", fx, 1e6), ("fy", fy, 1e6)):
+            if not math.isfinite(v) or not 0.0 < v <= lim:
+                raise MessageError(f"camera frame {name} = {v!r}: expected a positive focal length")
+        for name, v in (("cx", cx), ("cy", cy)):
+            _finite(v, f"camera frame {name}", 4.0 * MAX_IMAGE_SIDE)
+        if seq >= MAX_SEQ:
+            raise MessageError(f"camera frame seq {seq}: expected below 2^63")
         n = w * h * 3
         if len(data) != _FRAME.size + n:
             raise MessageError(
@@ -137,13 +202,61 @@ class CameraFrame:
 
 
 def _json_loads(data: bytes, what: str) -> dict[str, Any]:
+    if len(data) > MAX_JSON_BYTES:
+        raise MessageError(f"{what} message of {len(data)} bytes: at most {MAX_JSON_BYTES}")
     try:
         doc = json.loads(bytes(data).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise MessageError(f"not a {what} message: {exc}") from None
+    except (UnicodeDecodeError, RecursionError, ValueError) as exc:  # JSONDecodeError is one
+        raise MessageError(f"not a {what} message: {type(exc).__name__}: {exc}") from None
     if not isinstance(doc, dict):
         raise MessageError(f"not a {what} message: expected a JSON object")
     return doc
+
+
+def _json_int(v: Any, what: str, lo: int, hi: int) -> int:
+    """A JSON integer (not a bool, not a float) in [lo, hi]."""
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise MessageError(f"{what} = {v!r}: expected an integer in [{lo}, {hi}]")
+    return v
+
+
+def _json_number(v: Any, what: str, lo: float, hi: float) -> float:
+    """A finite JSON number in [lo, hi] (NaN and Infinity, which Python's json accepts,
+    are refused)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise MessageError(f"{what} = {v!r}: expected a number")
+    x = float(v)  # an int beyond float range would raise OverflowError: bounded first
+    if not (math.isfinite(x) and lo <= x <= hi):
+        raise MessageError(f"{what} = {v!r}: expected a finite number in [{lo:g}, {hi:g}]")
+    return x
+
+
+def _json_cell(v: Any, what: str) -> tuple[int, int]:
+    if not isinstance(v, list) or len(v) != 2:
+        raise MessageError(f"{what} = {v!r}: expected [x, y]")
+    return (
+        _json_int(v[0], f"{what}[0]", -MAX_CELL_INDEX, MAX_CELL_INDEX),
+        _json_int(v[1], f"{what}[1]", -MAX_CELL_INDEX, MAX_CELL_INDEX),
+    )
+
+
+def _json_label(v: Any, what: str) -> str:
+    if not isinstance(v, str) or not 0 < len(v) <= MAX_LABEL_CHARS:
+        raise MessageError(f"{what} = {v!r}: expected a label of 1..{MAX_LABEL_CHARS} characters")
+    return v
+
+
+def _json_list(doc: dict[str, Any], key: str, what: str) -> list[Any]:
+    v = doc.get(key)
+    if not isinstance(v, list) or len(v) > MAX_JSON_CELLS:
+        raise MessageError(f"{what}.{key}: expected a list of at most {MAX_JSON_CELLS} entries")
+    return v
+
+
+def _json_time(doc: dict[str, Any], what: str) -> float:
+    if "t_s" not in doc:
+        raise MessageError(f"{what}: missing t_s")
+    return _json_number(doc["t_s"], f"{what}.t_s", -MAX_TIME_S, MAX_TIME_S)
 
 
 @dataclass(frozen=True)
@@ -174,20 +287,25 @@ class Observation:
     @classmethod
     def from_bytes(cls, data: bytes) -> Observation:
         doc = _json_loads(data, "observation")
-        try:
-            vc = doc["vehicle_cell"]
-            cells = tuple(
-                CellObservation(cell=(int(x), int(y)), label=str(lab), confidence=float(conf))
-                for x, y, lab, conf in doc["cells"]
+        t = _json_time(doc, "observation")
+        seq = _json_int(doc.get("frame_seq"), "observation.frame_seq", 0, MAX_SEQ - 1)
+        if "vehicle_cell" not in doc:
+            raise MessageError("observation: missing vehicle_cell")
+        vc = doc["vehicle_cell"]
+        vehicle = None if vc is None else _json_cell(vc, "observation.vehicle_cell")
+        cells = []
+        for i, entry in enumerate(_json_list(doc, "cells", "observation")):
+            what = f"observation.cells[{i}]"
+            if not isinstance(entry, list) or len(entry) != 4:
+                raise MessageError(f"{what}: expected [x, y, label, confidence]")
+            cells.append(
+                CellObservation(
+                    cell=_json_cell(entry[:2], what),
+                    label=_json_label(entry[2], f"{what}.label"),
+                    confidence=_json_number(entry[3], f"{what}.confidence", 0.0, 1.0),
+                )
             )
-            return cls(
-                t_s=float(doc["t_s"]),
-                frame_seq=int(doc["frame_seq"]),
-                vehicle_cell=(int(vc[0]), int(vc[1])) if vc is not None else None,
-                cells=cells,
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise MessageError(f"malformed observation: {exc}") from None
+        return cls(t_s=t, frame_seq=seq, vehicle_cell=vehicle, cells=tuple(cells))
 
 
 @dataclass(frozen=True)
@@ -204,8 +322,11 @@ class FloorTruth:
     @classmethod
     def from_bytes(cls, data: bytes) -> FloorTruth:
         doc = _json_loads(data, "floor truth")
-        try:
-            labels = tuple(((int(x), int(y)), str(lab)) for x, y, lab in doc["labels"])
-            return cls(t_s=float(doc["t_s"]), labels=labels)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise MessageError(f"malformed floor truth: {exc}") from None
+        t = _json_time(doc, "floor truth")
+        labels = []
+        for i, entry in enumerate(_json_list(doc, "labels", "floor truth")):
+            what = f"floor truth.labels[{i}]"
+            if not isinstance(entry, list) or len(entry) != 3:
+                raise MessageError(f"{what}: expected [x, y, label]")
+            labels.append((_json_cell(entry[:2], what), _json_label(entry[2], f"{what}.label")))
+        return cls(t_s=t, labels=tuple(labels))

@@ -64,3 +64,18 @@ def test_wall_clock_is_monotonic():
     a = c.now_s()
     c.sleep(0.01)
     assert c.now_s() >= a + 0.01
+
+
+def test_follower_clocks_refuse_jumps_backwards_and_far_forward():
+    """One forged tick at t = 1e12 once sent every failsafe off (issue 13): refused now."""
+    from rhtl.clock import ExtrapolatingFollowerClock, FollowerClock
+
+    for clock in (FollowerClock(), ExtrapolatingFollowerClock()):
+        clock.update(10.0, 0.0)
+        clock.update(1e12, 0.0)
+        clock.update(3.0, 0.0)
+        assert clock.now_s() == 10.0
+        clock.update(10.004, 0.0)
+        clock.update(14.9, 0.0)
+        assert clock.now_s() == 14.9
+        assert clock.ticks_refused == 2
