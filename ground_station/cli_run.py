@@ -40,6 +40,7 @@ from ground_station.cli_replay import planner_fingerprint
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
+from ground_station.run_outcome import judge_outcome
 from ground_station.run_stack import (
     Stack,
     make_flight,
@@ -199,6 +200,9 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
             ) as exc:  # any part failing: report it on one line, still write what we have
                 log.debug("run failed", exc_info=True)
                 result.status, result.reason = "failed", f"{type(exc).__name__}: {exc}"
+                result.end = result.end or (
+                    "child_exited" if type(exc).__name__ == "ChildError" else "exception"
+                )
                 exit_code = EXIT_FAILED
                 print(f"rhtl run: {result.reason}", file=sys.stderr)
     finally:
@@ -206,7 +210,12 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
         _close_quietly(flight)
         stats = sitl_stats(stack.session) if stack is not None and args.sitl else None
         if recorder is not None:
-            recorder.write_json(RUN_TOPIC, {"event": "end", "status": result.status, "t_s": sim_s})
+            _quietly(
+                lambda: recorder.write_json(
+                    RUN_TOPIC, {"event": "end", "status": result.status, "t_s": sim_s}
+                ),
+                "recording the end",
+            )
         if stack is not None:
             for close in stack.closers:
                 try:
@@ -217,12 +226,23 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 with contextlib.suppress(Exception):
                     sub.undeclare()
         if recorder is not None:
-            recorder.close()
+            _quietly(recorder.close, "closing the recording")
         if stack is not None:
             with contextlib.suppress(Exception):
                 stack.session.close()
         sup.close()
-    summary = _summarise(args, mission, result, poses, floor, flight, wall0, sim_s)
+    try:
+        summary = _summarise(args, mission, result, poses, floor, flight, wall0, sim_s)
+    except Exception as exc:  # never lose the summary: write what is known, say why
+        log.exception("summarising the run")
+        result.status, result.end = "failed", "exception"
+        result.reason = f"summary failed: {type(exc).__name__}: {exc}; run: {result.reason}"
+        summary = {"mission": mission.name, "violations": [], "failsafes": [], "served": []}
+    outcome = judge_outcome(
+        result.status, result.reason, summary["violations"], summary["failsafes"], result.end
+    )
+    summary.update(outcome.to_json_dict())
+    exit_code = outcome.exit_code if exit_code != EXIT_INTERRUPTED else EXIT_INTERRUPTED
     if stats is not None:
         summary["sitl"] = stats
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -231,7 +251,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     print(json.dumps(summary))
     if progress is not None:
         progress(
-            f"rhtl run: {result.status}; {len(summary['served'])} requests served, "
+            f"rhtl run: {summary['status']}; {len(summary['served'])} requests served, "
             f"{len(summary['violations'])} violations; recorded to {run_dir}/"
         )
     return exit_code
@@ -257,6 +277,14 @@ def _decision_sink(recorder: RunRecorder, session: Any):
             session.put(key, json.dumps(doc, separators=(",", ":")).encode())
 
     return sink
+
+
+def _quietly(fn: Any, what: str) -> None:
+    """Shutting down: a failing step is logged, never allowed to lose ``summary.json``."""
+    try:
+        fn()
+    except Exception as exc:
+        log.warning("%s: %s: %s", what, type(exc).__name__, exc)
 
 
 def _close_quietly(flight: Any) -> None:

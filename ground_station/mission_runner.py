@@ -248,6 +248,7 @@ class ObservationBuffer:
 class RunResult:
     status: str = "ok"  # ok (mission time over), aborted, stuck, failed, interrupted
     reason: str = ""
+    end: str = ""  # finer name of an abnormal end (ground_station.run_outcome)
     served: list[Served] = field(default_factory=list)
     deferred: list[Deferral] = field(default_factory=list)
     visited: list[Visit] = field(default_factory=list)

@@ -71,7 +71,9 @@ class Grid:
         return tuple((x, y) for x in range(x0, x1 + 1) for y in range(y0, y1 + 1))
 
     def cell_at_enu_m(self, east_m: float, north_m: float) -> Cell | None:
-        """The cell under an ENU point, or None outside the grid."""
+        """The cell under an ENU point, or None outside the grid (or not a point: NaN, inf)."""
+        if not (math.isfinite(east_m) and math.isfinite(north_m)):
+            return None
         i = math.floor((east_m - self.origin_enu_m[0]) / self.cell_m)
         j = math.floor((north_m - self.origin_enu_m[1]) / self.cell_m)
         cell = (i, j)
