@@ -11,7 +11,8 @@ status          exit  when
                       else happened (the other end is kept in ``end``/``reason``)
 ``failsafe``    4     a flight failsafe ended the flight (``end`` = its kind:
                       ``mocap_lost``, ``mocap_fault``, ``link_lost``,
-                      ``mode_lost``, ``disarmed_in_flight``, ``loop_died``, ...)
+                      ``mode_lost``, ``disarmed_in_flight``, ``loop_died``,
+                      ``loop_stalled``, ``latency_land``, ...)
 ``aborted``     4     the planner aborted (no feasible plan, no observation)
 ``stuck``       4     the planner is stuck
 ``failed``      1     a part failed (a child exited, the autopilot refused,
@@ -24,7 +25,8 @@ Design decisions:
 * A run with a violation is never ``ok`` (issue 13: 1,908 violations once ended ``ok``), and
   a flight that a failsafe landed is never ``ok`` even if the planner's loop ran to its end.
 * Non-terminal failsafes (``mocap_stale``: zero velocity for a moment; ``geocage``: a hold
-  instead of a setpoint; ``latency``: a slowdown) are listed but do not change the status.
+  instead of a setpoint; ``latency``: a slowdown; ``latency_hold``: a hold) are listed
+  but do not change the status.
 * Precedence: interrupted and failed keep their exit code (the operator or a broken part is
   the news), but their status becomes ``violated`` when there was a violation, with the
   exit code of the worse of the two (1 stays 1, 130 stays 130).
@@ -58,7 +60,8 @@ TERMINAL_FAILSAFES = frozenset(
         "land_failed",
         "disarmed_in_flight",
         "loop_died",
-        "latency_hold",
+        "latency_land",
+        "loop_stalled",
         "setup",
     }
 )

@@ -61,6 +61,8 @@ class Telemetry:
     sensors_healthy: bool | None = None  # SYS_STATUS, for the record (not a start gate)
     last_heartbeat_s: float | None = None
     status_texts: tuple[str, ...] = field(default_factory=tuple)  # the most recent few
+    last_message_s: float | None = None  # any valid message from the autopilot (link health)
+    rtt_s: float | None = None  # TIMESYNC round trip, when measured
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,27 @@ Design decisions:
 * Motion capture is forwarded to the autopilot by a :class:`MocapForwarder` owned here.
 * Every setpoint is published (JSON) on :func:`rhtl.keys.flight_setpoint` and every safety
   transition and failsafe on :func:`rhtl.keys.flight_status`, when a session is given.
+
+A loop that cannot die (issue 13):
+
+* Every exception in a setpoint step is caught and logged, and becomes the safe action: one
+  zero-velocity setpoint (hold), then a landing, with a ``loop_died`` failsafe. A clock that
+  stops or an autopilot link that fails are handled as before (``emergency``, reported).
+* A watchdog thread notices a loop that stops ticking (no step for ``watchdog_s`` of clock
+  time *and* of wall time, or a loop thread that ended without being told to) and lands
+  (``loop_stalled``). Its own errors are logged and it carries on.
+* Link health is the age of the latest valid message of any kind from the locked autopilot
+  (heartbeat or LOCAL_POSITION_NED, ...), so 20 % loss with 30 Hz telemetry flies on.
+* Latency: the backend's TIMESYNC round trip, halved, against :class:`LatencyLimits`: above
+  ``slow_above_s`` the field's speed is scaled by ``slow_above_s / latency`` (never below
+  ``min_speed_scale``), which keeps the distance flown on stale information (speed ×
+  latency) where it is at ``slow_above_s``; above ``hold_above_s`` the vehicle holds its
+  cell, and after ``land_after_s`` of holding it lands. Each is a failsafe entry.
+* A disarm in flight (the autopilot's heartbeat says disarmed while we fly) is
+  ``disarmed_in_flight``, never "landed".
+* Plausibility of motion capture (:mod:`onboard.pose_plausibility`): a pose stream that goes
+  back in time or sequence, moves faster than the vehicle can, or disagrees with the
+  autopilot's estimate is a ``mocap_fault``: hold, then land.
 """
 
 from __future__ import annotations
@@ -41,11 +62,25 @@ import numpy as np
 from onboard.backend import DEFAULT_HEALTH, BackendError, FlightBackend, HealthRequirement
 from onboard.cell_motion import DEFAULT_ARRIVAL, ArrivalDetector, ArrivalParams, excursion_m
 from onboard.mocap_forwarder import MocapForwarder, PoseSource, VelocityEstimator
-from onboard.safety import DEFAULT_LIMITS, Action, SafetyLimits, SafetyMonitor, State, Transition
+from onboard.pose_plausibility import (
+    DEFAULT_PLAUSIBILITY,
+    PlausibilityLimits,
+    PoseFault,
+    PosePlausibility,
+)
+from onboard.safety import (
+    AIRBORNE,
+    DEFAULT_LIMITS,
+    Action,
+    SafetyLimits,
+    SafetyMonitor,
+    State,
+    Transition,
+)
 from onboard.vector_field import DEFAULT_FIELD_PARAMS, CellTransitionField, FieldParams, Rect
 from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled, FollowerClock
-from rhtl.frames import enu_to_ned, yaw_enu_to_ned
+from rhtl.frames import enu_to_ned, ned_to_enu, yaw_enu_to_ned
 from rhtl.grid import Cell, Grid
 from rhtl.messages import MocapPose
 
@@ -58,6 +93,23 @@ class FlightAborted(RuntimeError):
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
+
+
+DISARM_FALL_HEIGHT_M = 0.3  # disarmed above this height: it fell, it did not land
+
+
+@dataclass(frozen=True)
+class LatencyLimits:
+    """One-way latency (half the TIMESYNC round trip) at which the vehicle slows down,
+    holds, and lands after holding for ``land_after_s``."""
+
+    slow_above_s: float = 0.1
+    hold_above_s: float = 0.6
+    land_after_s: float = 5.0
+    min_speed_scale: float = 0.25
+
+
+DEFAULT_LATENCY = LatencyLimits()
 
 
 @dataclass(frozen=True)
@@ -139,6 +191,9 @@ class FlightInterface:
         move_timeout_s: float = 30.0,
         ready_timeout_s: float = 20.0,
         pose_times_on_clock: bool | None = None,
+        plausibility: PlausibilityLimits = DEFAULT_PLAUSIBILITY,
+        latency: LatencyLimits = DEFAULT_LATENCY,
+        watchdog_s: float = 1.0,
     ) -> None:
         if not 10.0 <= setpoint_hz <= 100.0:
             raise ValueError(f"setpoint rate {setpoint_hz} Hz: expected 10..100 Hz")
@@ -188,6 +243,15 @@ class FlightInterface:
         self._first_seen_s = 0.0
         self._rec = _Record()
         self._land_lock = threading.Lock()
+        self._plausibility = PosePlausibility(plausibility)
+        self._checked_pose_key: tuple[int, float] | None = None
+        self.latency_limits = latency
+        self._latency_hold_since: float | None = None
+        self.speed_scale = 1.0
+        self.watchdog_s = watchdog_s
+        self._tick_clock_s = 0.0
+        self._tick_wall_s = time.monotonic()
+        self._watchdog_thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ helpers
     def _rect(self, cell: Cell) -> Rect:
@@ -248,7 +312,12 @@ class FlightInterface:
         self._loop_thread = threading.Thread(
             target=self._loop, name="flight-setpoints", daemon=True
         )
+        self._tick_clock_s, self._tick_wall_s = self.clock.now_s(), time.monotonic()
         self._loop_thread.start()
+        self._watchdog_thread = threading.Thread(
+            target=self._watchdog, name="flight-watchdog", daemon=True
+        )
+        self._watchdog_thread.start()
         # PX4 refuses OFFBOARD unless setpoints are already streaming
         self._wait_clock(max(0.5, 10 * self.period_s))
         try:
@@ -355,7 +424,15 @@ class FlightInterface:
         next_t = self.clock.now_s()
         try:
             while not self._stop_loop.is_set():
-                if not self._step():
+                self._tick_clock_s, self._tick_wall_s = self.clock.now_s(), time.monotonic()
+                try:
+                    if not self._step():
+                        return
+                except (ClockClosed, ClockStalled, BackendError):
+                    raise
+                except Exception as exc:  # never a silent death: hold, then land
+                    log.exception("setpoint step failed")
+                    self._loop_failed("loop_died", f"setpoint loop: {type(exc).__name__}: {exc}")
                     return
                 next_t += self.period_s
                 now = self.clock.now_s()
@@ -366,6 +443,105 @@ class FlightInterface:
             self._abort_and_land(f"clock stopped: {exc}", land=False)
         except BackendError as exc:
             self._abort_and_land(f"autopilot link failed: {exc}", land=False)
+        except Exception as exc:  # pacing or bookkeeping between steps
+            log.exception("setpoint loop failed")
+            self._loop_failed("loop_died", f"setpoint loop: {type(exc).__name__}: {exc}")
+
+    def _hold_now(self) -> None:
+        """One zero-velocity setpoint: the hold before a landing (best effort)."""
+        try:
+            self.backend.set_velocity((0.0, 0.0, 0.0), self.yaw_ned_rad)
+        except Exception as exc:
+            log.error("hold setpoint: %s", exc)
+
+    def _loop_failed(self, kind: str, reason: str) -> None:
+        if self._abort is not None:
+            return
+        self.safety.record_failsafe(self.clock.now_s(), kind, reason, dedupe=False)
+        self._publish_failsafes(len(self.safety.failsafes) - 1)
+        self._hold_now()
+        self._abort_and_land(reason)
+
+    def _watchdog(self) -> None:
+        """Lands when the setpoint loop stops ticking (see the module notes)."""
+        while not self._stop_loop.wait(0.1):
+            try:
+                loop = self._loop_thread
+                if loop is not None and not loop.is_alive() and not self._stop_loop.is_set():
+                    self._loop_failed("loop_stalled", "the setpoint loop thread ended")
+                    return
+                late_clock = self.clock.now_s() - self._tick_clock_s
+                late_wall = time.monotonic() - self._tick_wall_s
+                if late_clock > self.watchdog_s and late_wall > self.watchdog_s:
+                    self._loop_failed(
+                        "loop_stalled",
+                        f"no setpoint for {late_clock:.2f} s of clock time ({late_wall:.2f} s wall)",
+                    )
+                    return
+            except (ClockClosed, ClockStalled):
+                return  # the loop reports those itself
+            except Exception:  # the watchdog itself must not die silently either
+                log.exception("flight watchdog")
+
+    def _check_plausibility(self, t: float, pose: MocapPose | None, telem: Any) -> bool:
+        """False (and a mocap_fault landing started) when the pose stream is implausible."""
+        if pose is None:
+            return True
+        key = (pose.seq, pose.t_s)
+        if key == self._checked_pose_key:
+            return True
+        self._checked_pose_key = key
+        fault: PoseFault | None = self._plausibility.check_pose(pose)
+        if (
+            fault is None
+            and telem.pos_ned_m is not None
+            and self._offboard_confirmed
+            and self.safety.state in (State.FLYING, State.HOLDING)
+        ):
+            fault = self._plausibility.check_estimate(t, pose, ned_to_enu(telem.pos_ned_m))
+        if fault is None:
+            return True
+        self.mocap_fault(f"{fault.kind}: {fault.detail}")
+        return False
+
+    def mocap_fault(self, detail: str) -> None:
+        """Motion capture can no longer be trusted (implausible, or a second publisher):
+        hold, then land, named ``mocap_fault``. Callable from any thread."""
+        if self._abort is not None:
+            return
+        self.safety.record_failsafe(self.clock.now_s(), "mocap_fault", detail, dedupe=False)
+        self._publish_failsafes(len(self.safety.failsafes) - 1)
+        self._hold_now()
+        self._abort_and_land(f"motion capture fault: {detail}")
+
+    def abort(self, kind: str, reason: str) -> None:
+        """Land now because something outside the loop failed (a child process died, ...),
+        with a failsafe entry ``kind``. Callable from any thread; idempotent."""
+        self._loop_failed(kind, reason)
+
+    def _latency_scale(self, t: float, telem: Any) -> float | None:
+        """Speed factor for the measured latency; None when the vehicle must hold."""
+        rtt = getattr(telem, "rtt_s", None)
+        lim = self.latency_limits
+        one_way = None if rtt is None else rtt / 2.0
+        if one_way is None or one_way <= lim.slow_above_s:
+            self._latency_hold_since = None
+            return 1.0
+        if one_way > lim.hold_above_s:
+            if self._latency_hold_since is None:
+                self._latency_hold_since = t
+                self.safety.record_failsafe(
+                    t, "latency_hold",
+                    f"latency {one_way * 1000:.0f} ms > {lim.hold_above_s * 1000:.0f} ms; holding",
+                )  # fmt: skip
+            return None
+        self._latency_hold_since = None
+        scale = max(lim.min_speed_scale, lim.slow_above_s / one_way)
+        self.safety.record_failsafe(
+            t, "latency",
+            f"latency {one_way * 1000:.0f} ms > {lim.slow_above_s * 1000:.0f} ms; speed x{scale:.2f}",
+        )  # fmt: skip
+        return scale
 
     def _step(self) -> bool:
         """One setpoint. False when the loop must end (abort)."""
@@ -373,7 +549,12 @@ class FlightInterface:
         step_wall = time.monotonic()
         pose, pose_clock, pose_wall = self._pose_sample()
         telem = self.backend.telemetry()
-        link_age = None if telem.last_heartbeat_s is None else max(0.0, t - telem.last_heartbeat_s)
+        heard = [
+            x
+            for x in (telem.last_heartbeat_s, getattr(telem, "last_message_s", None))
+            if x is not None
+        ]
+        link_age = None if not heard else max(0.0, t - max(heard))
         mocap_age = self._mocap_age(t, pose, pose_clock)
         with self._cond:
             move = self._move
@@ -392,6 +573,21 @@ class FlightInterface:
         if verdict.action == Action.REPORT:
             self._abort_and_land(f"link to the autopilot lost: {verdict.reason}", land=False)
             return False
+        if self._offboard_confirmed and self.safety.state in AIRBORNE and not telem.armed:
+            why = f"the autopilot reports disarmed in flight (mode {telem.mode})"
+            self.safety.record_failsafe(t, "disarmed_in_flight", why)
+            self._publish_failsafes(n_fs)
+            self._abort_and_land(why, land=False)
+            return False
+        if not self._check_plausibility(t, pose, telem):
+            return False
+        scale = self._latency_scale(t, telem)
+        held = None if self._latency_hold_since is None else t - self._latency_hold_since
+        if scale is None and held is not None and held > self.latency_limits.land_after_s:
+            self._loop_failed(
+                "latency_land", f"latency too high for {self.latency_limits.land_after_s} s"
+            )
+            return False
         assert move is not None
         if verdict.action == Action.ZERO_VELOCITY or pose is None:
             vel_enu = np.array([0.0, 0.0, 0.0])
@@ -401,6 +597,17 @@ class FlightInterface:
             self._update_velocity(pose)
             vel_enu = move.field.velocity_enu_mps(p, self.altitude_m)
             mode = "hold" if move.current == move.target else "move"
+            if scale is None:  # latency above the hold limit: hold the cell we are in
+                here = self.grid.cell_at_enu_m(p[0], p[1]) or move.current
+                r = self._rect(here)
+                vel_enu = CellTransitionField(r, r, self.field_params).velocity_enu_mps(
+                    p, self.altitude_m
+                )
+                mode = "latency_hold"
+            elif scale < 1.0:
+                vel_enu = vel_enu * scale
+                mode = f"{mode}_slow"
+            self.speed_scale = 0.0 if scale is None else scale
             if not self.safety.guard_setpoint(p, vel_enu):
                 here = self.grid.cell_at_enu_m(p[0], p[1]) or move.current
                 r = self._rect(here)
@@ -440,6 +647,7 @@ class FlightInterface:
                 "t_s": round(t, 4), "vel_ned_mps": [round(c, 4) for c in vel_ned], "yaw_ned_rad": round(self.yaw_ned_rad, 4),
                 "cell": list(move.current), "target": list(move.target), "mode": mode,
                 "mocap_t_s": None if pose is None else round(pose.t_s, 4), "state": self.safety.state.value,
+                "speed_scale": round(self.speed_scale, 3),
             }  # fmt: skip
             self._pub_setpoint.put(json.dumps(doc, separators=(",", ":")).encode())
         return True
@@ -512,14 +720,23 @@ class FlightInterface:
                 return
             try:
                 self.backend.land()
+                telem = self.backend.telemetry()
+                h = None if telem.pos_ned_m is None else -telem.pos_ned_m[2]
+                if not telem.armed and h is not None and h > DISARM_FALL_HEIGHT_M:
+                    self.safety.record_failsafe(
+                        self.clock.now_s(), "disarmed_in_flight",
+                        f"disarmed at {h:.2f} m during the landing (the vehicle fell)",
+                    )  # fmt: skip
                 if self.safety.state == State.LANDING:
                     self.safety.transition(State.LANDED, self.clock.now_s(), "on the ground")
                 self.backend.disarm()
                 if self.safety.state == State.LANDED:
                     self.safety.transition(State.DISARMED, self.clock.now_s(), "disarmed")
-            except (BackendError, ClockClosed, ClockStalled) as exc:
+            except Exception as exc:  # BackendError, a stopped clock, anything: reported
                 log.error("landing: %s", exc)
-                self.safety.record_failsafe(self.clock.now_s(), "land_failed", str(exc))
+                self.safety.record_failsafe(
+                    self.clock_now_or_nan(), "land_failed", f"{type(exc).__name__}: {exc}"
+                )
             finally:
                 self._landed.set()
                 if self._forwarder is not None:
@@ -538,6 +755,14 @@ class FlightInterface:
         if self._landing_thread is not None:
             self._landing_thread.join()
         state = self.safety.state
+        if state == State.EMERGENCY and self._fell():
+            t = self.clock.now_s()
+            self.safety.transition(State.LANDED, t, "down after a disarm in flight (it fell)")
+            self.safety.transition(State.DISARMED, t, "disarmed by the autopilot in flight")
+            self._landed.set()
+            if self._forwarder is not None:
+                self._forwarder.stop()
+            return
         if state in (State.TAKING_OFF, State.FLYING, State.HOLDING, State.EMERGENCY):
             reason = (
                 "landing on request" if state != State.EMERGENCY else "landing after the emergency"
@@ -549,6 +774,21 @@ class FlightInterface:
             self._landed.set()
             if self._forwarder is not None:
                 self._forwarder.stop()
+
+    def _fell(self) -> bool:
+        """A disarm in flight was recorded and the autopilot still reports disarmed."""
+        if not any(f["kind"] == "disarmed_in_flight" for f in self.safety.failsafes):
+            return False
+        try:
+            return not self.backend.telemetry().armed
+        except Exception:
+            return False
+
+    def clock_now_or_nan(self) -> float:
+        try:
+            return self.clock.now_s()
+        except Exception:
+            return math.nan
 
     # ------------------------------------------------------------------ stats
     @property

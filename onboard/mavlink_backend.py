@@ -161,6 +161,8 @@ class MavlinkBackend:
             sensors_healthy=healthy,
             last_heartbeat_s=None if hb is None else hb[1],
             status_texts=tuple(port.last_texts(8)),
+            last_message_s=port.last_message_s(),
+            rtt_s=port.rtt_s(),
         )
 
     def wait_ready(

@@ -26,6 +26,23 @@ Design decisions:
   the frame) that ``mavlogdump.py`` and MAVExplorer read; SETUP_SIGNING is never logged
   (the MAVLink signing guide).
 * Every wait is measured on the injected clock.
+* One peer (issue 13). On UDP the socket is :class:`onboard.mavlink_udp.PeerLockedUdp`:
+  locked to the sender of the first trusted autopilot heartbeat (``udpin``) or to the
+  destination (``udpout``); other senders are dropped before parsing and counted. Frames
+  from other systems or components are not used either.
+* Link health from any valid message of the locked autopilot (``last_message_s``), not
+  from heartbeats alone: at 20 % loss LOCAL_POSITION_NED at 30 Hz keeps the link alive
+  while three heartbeats in a row may be lost. With a key only signed frames reach
+  ``_handle`` (unsigned heartbeats are counted and ignored), so an unsigned sender cannot
+  keep a lost link looking alive.
+* Latency: a TIMESYNC request (``tc1`` 0, ``ts1`` our clock in ns) every second from the
+  heartbeat thread; the autopilot's answer echoes ``ts1`` (PX4 ``Timesync::
+  handle_message``, src/modules/mavlink/mavlink_timesync.cpp; ArduPilot
+  ``GCS_MAVLINK::handle_timesync``), so the round trip is measured on our clock alone.
+  ``rtt_s()`` is the latest round trip, ``loss()`` the share of requests unanswered.
+* Threads that cannot die: the reader and heartbeat threads catch every exception per
+  iteration, log it and go on (counted in ``rx_errors``/``tx_errors``); only ``close``
+  ends them.
 """
 
 from __future__ import annotations
@@ -33,6 +50,7 @@ from __future__ import annotations
 import collections
 import logging
 import math
+import socket
 import struct
 import threading
 import time
@@ -45,7 +63,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from onboard.backend import BackendError
 from onboard.dialect import AutopilotDialect, dialect_for
 from onboard.identity import DEFAULT_IDENTITY, MavIdentity
-from rhtl.clock import Clock, ClockClosed, ClockStalled
+from onboard.mavlink_udp import PeerLockedUdp
+from rhtl.clock import Clock, ClockClosed
 from rhtl.links import parse_link_url
 from rhtl.mavlink_signing import use_reference_signature_check
 
@@ -102,7 +121,16 @@ class MavlinkPort:
         self.tx_count = 0
         self.unsigned_heartbeats_ignored = 0
         self.foreign_acks_ignored = 0
+        self.foreign_frames_ignored = 0
+        self.rx_errors = 0
+        self.tx_errors = 0
         self.failure: str | None = None  # why a thread died, if one did
+        self.udp: PeerLockedUdp | None = None
+        self._last_msg_s: float | None = None
+        self._timesync_sent: dict[int, float] = {}  # ts1 (ns) -> clock s, the last few
+        self.timesync_sent = 0
+        self.timesync_answered = 0
+        self._rtt_s: float | None = None
 
     # ------------------------------------------------------------------ link
     @property
@@ -129,6 +157,16 @@ class MavlinkPort:
         conn.WIRE_PROTOCOL_VERSION = "2.0"
         conn.first_byte = False
         use_reference_signature_check(conn.mav)
+        if self.spec.scheme in ("udpin", "udpout"):
+            peer = None
+            if self.spec.scheme == "udpout":
+                host, port = conn.destination_addr
+                try:
+                    peer = (socket.gethostbyname(host), int(port))
+                except OSError as exc:
+                    conn.close()
+                    raise BackendError(f"cannot resolve {self.spec}: {exc}") from None
+            self.udp = PeerLockedUdp(conn, peer)
         if self._key is not None:
             conn.setup_signing(
                 self._key, sign_outgoing=True, allow_unsigned_callback=_allow_unsigned
@@ -204,26 +242,25 @@ class MavlinkPort:
                 self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
 
     def _reader(self) -> None:
-        try:
-            while not self._stop.is_set():
-                conn = self._conn
-                if conn is None:
-                    return
-                try:
-                    msg = conn.recv_match(blocking=True, timeout=0.05)
-                except (OSError, ValueError) as exc:
-                    if self._stop.is_set():
-                        return
-                    log.debug("mavlink receive: %s", exc)
-                    continue
+        while not self._stop.is_set():
+            conn = self._conn
+            if conn is None:
+                return
+            try:
+                msg = conn.recv_match(blocking=True, timeout=0.05)
                 if msg is None or msg.get_type() == "BAD_DATA":
                     continue
                 self._log_frame(msg)
                 self.rx_count += 1
                 self._handle(msg)
-        except Exception as exc:  # reported, never silent: telemetry goes stale
-            self.failure = f"MAVLink reader failed: {type(exc).__name__}: {exc}"
-            log.exception("mavlink reader")
+            except Exception as exc:  # never dies: count, log, go on (telemetry says the rest)
+                if self._stop.is_set():
+                    return
+                self.rx_errors += 1
+                if self.rx_errors <= 3 or self.rx_errors % 1000 == 0:
+                    log.warning("MAVLink receive error %d: %s: %s", self.rx_errors,
+                                type(exc).__name__, exc)  # fmt: skip
+                time.sleep(0.001)
 
     def _send_heartbeat(self) -> None:
         self.send(
@@ -233,15 +270,33 @@ class MavlinkPort:
             )
         )  # fmt: skip
 
+    def _send_timesync(self) -> None:
+        if self.dialect is None:
+            return
+        ts1 = int(self.clock.now_s() * 1e9)
+        with self.cond:
+            self._timesync_sent[ts1] = self.clock.now_s()
+            while len(self._timesync_sent) > 8:
+                self._timesync_sent.pop(next(iter(self._timesync_sent)))
+        self.timesync_sent += 1
+        self.send(mavlink2.MAVLink_timesync_message(0, ts1))
+
     def _heartbeats(self) -> None:
-        try:
-            while not self._stop.is_set():
+        while not self._stop.is_set():
+            try:
                 self._send_heartbeat()
+                self._send_timesync()
                 self.clock.sleep(1.0)
-        except (ClockClosed, ClockStalled, BackendError, OSError) as exc:
-            if not self._stop.is_set():
-                self.failure = f"heartbeat sender stopped: {exc}"
-                log.warning("heartbeat sender stopped: %s", exc)
+            except ClockClosed:
+                return
+            except Exception as exc:  # never dies: a stalled clock or a send error, go on
+                if self._stop.is_set():
+                    return
+                self.tx_errors += 1
+                self.failure = f"heartbeat sender: {type(exc).__name__}: {exc}"
+                if self.tx_errors <= 3 or self.tx_errors % 100 == 0:
+                    log.warning("heartbeat sender error %d: %s", self.tx_errors, self.failure)
+                self._stop.wait(0.2)
 
     def _handle(self, msg: Any) -> None:
         t = self.clock.now_s()
@@ -258,11 +313,20 @@ class MavlinkPort:
                     self.target = src
                     self.mav_autopilot = int(msg.autopilot)
                     self.dialect = dialect_for(int(msg.autopilot))
+                    if self.udp is not None:
+                        self.udp.lock(self.udp.last_rx_addr)
                 if src != self.target:
+                    self.foreign_frames_ignored += 1
                     return
                 self._hb = (msg, t)
-            elif src[0] != self.target[0]:
+            elif self._hb is None or src[0] != self.target[0]:
+                self.foreign_frames_ignored += 1
                 return  # another system's telemetry (e.g. a second vehicle on the link)
+            elif kind == "TIMESYNC":
+                sent = self._timesync_sent.pop(int(msg.ts1), None)
+                if msg.tc1 != 0 and sent is not None:
+                    self.timesync_answered += 1
+                    self._rtt_s = max(0.0, t - sent)
             elif kind == "COMMAND_ACK":
                 ts = getattr(msg, "target_system", 0)
                 tc = getattr(msg, "target_component", 0)
@@ -280,6 +344,8 @@ class MavlinkPort:
                 text = _text(msg)
                 self.texts.append(text)
                 log.info("autopilot says: %s", text)
+            if src == self.target:
+                self._last_msg_s = t
             self._latest[kind] = (msg, t)
             self.cond.notify_all()
 
@@ -306,6 +372,30 @@ class MavlinkPort:
         """The latest trusted heartbeat and its clock time."""
         with self.cond:
             return self._hb
+
+    def last_message_s(self) -> float | None:
+        """Clock time of the latest valid message (any kind) from the locked autopilot."""
+        with self.cond:
+            return self._last_msg_s
+
+    def rtt_s(self) -> float | None:
+        """The latest TIMESYNC round trip on our clock, None before the first answer."""
+        with self.cond:
+            return self._rtt_s
+
+    def link_stats(self) -> dict[str, Any]:
+        """Counters for the summary: what was received, ignored, lost and how late."""
+        d: dict[str, Any] = {
+            "rx": self.rx_count, "tx": self.tx_count, "rx_errors": self.rx_errors,
+            "tx_errors": self.tx_errors, "foreign_frames_ignored": self.foreign_frames_ignored,
+            "unsigned_heartbeats_ignored": self.unsigned_heartbeats_ignored,
+            "foreign_acks_ignored": self.foreign_acks_ignored,
+            "timesync_sent": self.timesync_sent, "timesync_answered": self.timesync_answered,
+            "rtt_ms": None if self._rtt_s is None else round(self._rtt_s * 1000, 1),
+        }  # fmt: skip
+        if self.udp is not None:
+            d.update(self.udp.stats())
+        return d
 
     def connected(self) -> bool:
         return self.connected_within(HEARTBEAT_LIVE_S)

@@ -12,7 +12,7 @@ Checks, evaluated by the control loop at every setpoint (:meth:`SafetyMonitor.as
   for more than ``mocap_land_s`` (500 ms) → land;
 * planner silent (no new target) for ``planner_silent_s`` → ``holding`` in the current
   cell with the invariance field (the vehicle holds either way; the state says why);
-* link lost (no heartbeat for ``link_lost_s``) → ``emergency``, reported;
+* link lost (no valid message from the autopilot for ``link_lost_s``) → ``emergency``, reported;
 * autopilot left the offboard mode on its own → land;
 * geocage (grid grown by ``geocage_margin_m``): a setpoint that would carry the vehicle out
   within ``geocage_lookahead_s`` is replaced by a hold, and a vehicle outside it lands.
@@ -161,9 +161,7 @@ class SafetyMonitor:
         if self.state not in AIRBORNE:
             return Verdict(Action.FOLLOW)
         if link_age_s is None or link_age_s > lim.link_lost_s:
-            detail = (
-                f"no heartbeat for {link_age_s if link_age_s is not None else float('inf'):.2f} s"
-            )
+            detail = f"no message from the autopilot for {link_age_s if link_age_s is not None else float('inf'):.2f} s"
             self.record_failsafe(t_s, "link_lost", detail)
             self.transition(
                 State.EMERGENCY,
