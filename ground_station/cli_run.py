@@ -87,6 +87,12 @@ def main(argv: list[str]) -> int:
     except UsageError as exc:
         print(f"rhtl run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if not args.sitl and args.autopilot:
+        from rhtl.link_policy import unsigned_link_warning
+
+        warning = unsigned_link_warning(args.autopilot, args.signing_key, args.insecure)
+        if warning:
+            print(f"rhtl run: {warning}", file=sys.stderr)
     try:
         mission = load_mission(args.mission_path)
         require_flight_triggers(mission)

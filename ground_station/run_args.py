@@ -121,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--signing-key", help="MAVLink 2 signing key (hex or passphrase)")
     ap.add_argument(
+        "--insecure",
+        action="store_true",
+        help="fly a non-loopback autopilot link without MAVLink signing (warned on every start)",
+    )
+    ap.add_argument(
         "--gcs",
         metavar="URL",
         help="with --sitl: also send the SITL's GCS link here (udpout:127.0.0.1:14550 for "
@@ -172,6 +177,7 @@ class RunArgs:
     quiet: bool
     camera: tuple[str, ...] = ()  # `rhtl camera` options, real flights only
     gcs: str | None = None  # the SITL's GCS link (with --sitl)
+    insecure: bool = False
 
 
 def parse_args(argv: list[str]) -> RunArgs:
@@ -261,6 +267,13 @@ def parse_args(argv: list[str]) -> RunArgs:
         )
     if ns.frame_every < 0:
         raise UsageError(f"--frame-every {ns.frame_every}: expected an integer >= 0")
+    if not sitl:
+        from rhtl.link_policy import UnsignedLinkRefused, unsigned_link_warning
+
+        try:
+            unsigned_link_warning(ns.autopilot, ns.signing_key, ns.insecure)
+        except UnsignedLinkRefused as exc:
+            raise UsageError(str(exc)) from None
     record = ns.record or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     return RunArgs(
         mission_path=ns.mission,
@@ -283,4 +296,5 @@ def parse_args(argv: list[str]) -> RunArgs:
         plot=not ns.no_plot,
         quiet=ns.quiet,
         gcs=ns.gcs,
+        insecure=ns.insecure,
     )

@@ -89,6 +89,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
     p.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or a passphrase)")
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="fly a non-loopback autopilot link without MAVLink signing (warned on every start)",
+    )
     p.add_argument("--tlog", help="write the MAVLink link to this .tlog (pymavlink backend)")
     p.add_argument(
         "--zenoh-connect",
@@ -148,6 +153,11 @@ def main(argv: Sequence[str]) -> int:
             from rhtl.links import parse_link_url
 
             parse_link_url(args.autopilot)
+            from rhtl.link_policy import unsigned_link_warning
+
+            warning = unsigned_link_warning(args.autopilot, args.signing_key, args.insecure)
+            if warning:
+                print(f"rhtl fly: {warning}", file=sys.stderr)
         if path[0] != mission.vehicle.start and args.sitl:
             sc = mission.vehicle.start
             if abs(path[0][0] - sc[0]) + abs(path[0][1] - sc[1]) > 1:

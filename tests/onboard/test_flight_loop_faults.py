@@ -111,9 +111,7 @@ def _fly(**kw: Any) -> tuple[FlightInterface, FakeAutopilot, Poses]:
     clock = WallClock()
     ap = FakeAutopilot(clock)
     poses = Poses(clock)
-    fi = FlightInterface(
-        ap, GRID, 1.0, clock, poses, forward_mocap=False, move_timeout_s=5.0, **kw
-    )
+    fi = FlightInterface(ap, GRID, 1.0, clock, poses, forward_mocap=False, move_timeout_s=5.0, **kw)
     fi.take_off()
     return fi, ap, poses
 

@@ -128,6 +128,7 @@ def test_defaults(mission_file: Path) -> None:
         "udpin://0.0.0.0:14540",
         "--mocap",
         "natnet://192.168.1.10",
+        "--insecure",
     ]
     if importlib.util.find_spec("natnet") is None:  # a missing extra is refused at the door
         with pytest.raises(cli_run.UsageError, match=r"pip install 'rhtl\[natnet\]'"):
@@ -151,6 +152,7 @@ def test_camera_options_become_camera_publisher_options(mission_file: Path) -> N
             "200,200,160,120",
             "--camera-size",
             "320x240",
+            "--insecure",
         ]
     )
     assert real.camera == (
@@ -176,6 +178,7 @@ def test_zenoh_connect_only_for_real_flights(mission_file: Path, capsys) -> None
             "zenoh",
             "--zenoh-connect",
             "tcp/10.0.0.3:7447",
+            "--insecure",
         ]
     )
     assert real.zenoh_connect == ("tcp/10.0.0.3:7447",)
