@@ -190,11 +190,24 @@ def require_flight_triggers(mission: Mission) -> None:
 # ----------------------------------------------------------------------------- parsing
 
 
+MAX_MISSION_BYTES = 1 << 20  # a mission is a few kB; /dev/zero must not be read to the end
+MAX_GRID_SIDE = 100  # cells along an axis: the SITL renders and the planner products scale
+MAX_GRID_CELLS = 4096  # with the cell count (2000 x 2000 once ran at 2 % of real time)
+MAX_SENSING = 15  # window side, in cells
+MAX_NESTING = 8  # TOML tables and arrays inside each other
+
+
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file. Raises :class:`MissionError`."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with open(p, "rb") as f:
+            raw = f.read(MAX_MISSION_BYTES + 1)
+        if len(raw) > MAX_MISSION_BYTES:
+            raise MissionError(
+                str(p), "", f"larger than {MAX_MISSION_BYTES} bytes: not a mission file"
+            )
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise MissionError(str(p), "", "no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -210,11 +223,35 @@ def parse_mission(
 ) -> Mission:
     """Validate mission TOML text; files it names (``[camera].calibration``) are relative to
     ``base_dir`` (default: the working directory). Raises :class:`MissionError`."""
+    if len(text) > MAX_MISSION_BYTES:
+        raise MissionError(source, "", f"larger than {MAX_MISSION_BYTES} bytes: not a mission")
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(source, "", f"not valid TOML ({exc})") from None
+    except RecursionError:
+        raise MissionError(source, "", f"nested more than {MAX_NESTING} levels deep") from None
+    where = _too_deep(doc, MAX_NESTING)
+    if where is not None:
+        raise MissionError(source, where, f"nested more than {MAX_NESTING} levels deep")
     return _Parser(source, base_dir).mission(doc, default_name)
+
+
+def _too_deep(value: Any, budget: int, path: str = "") -> str | None:
+    """The path of the first value nested deeper than ``budget``, or None."""
+    if isinstance(value, dict):
+        items: Any = ((f"{path}.{k}" if path else str(k), v) for k, v in value.items())
+    elif isinstance(value, list):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    if budget <= 0:
+        return path or "(top)"
+    for p, v in items:
+        found = _too_deep(v, budget - 1, p)
+        if found is not None:
+            return found
+    return None
 
 
 class _Parser(FieldReader):
@@ -287,6 +324,12 @@ class _Parser(FieldReader):
         size = self.pair(t["size"], "[grid].size")
         if size[0] < 1 or size[1] < 1:
             raise self.fail("[grid].size", f"expected positive sizes, got {list(size)}")
+        if max(size) > MAX_GRID_SIDE or size[0] * size[1] > MAX_GRID_CELLS:
+            raise self.fail(
+                "[grid].size",
+                f"{size[0]}x{size[1]} is too large: at most {MAX_GRID_SIDE} cells a side and "
+                f"{MAX_GRID_CELLS} cells in all",
+            )
         cell_m = self.number(t.get("cell_m", 0.6), "[grid].cell_m", positive=True)
         origin = self.pair(t.get("origin_enu_m", [0.0, 0.0]), "[grid].origin_enu_m", of="number")
         return Grid(size=size, cell_m=cell_m, origin_enu_m=origin)
@@ -315,6 +358,10 @@ class _Parser(FieldReader):
                 raise self.fail(f"[vehicle].{key}", "missing key")
         start = self.cell(t["start"], "[vehicle].start", grid)
         sensing = self.pair(t["sensing"], "[vehicle].sensing")
+        if max(sensing) > MAX_SENSING:
+            raise self.fail(
+                "[vehicle].sensing", f"{list(sensing)}: at most {MAX_SENSING} cells a side"
+            )
         for axis, n in zip("xy", sensing, strict=True):
             if n <= 1 or n % 2 == 0:
                 raise self.fail(

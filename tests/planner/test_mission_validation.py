@@ -319,3 +319,29 @@ def test_an_explicit_colour_wins_and_clashes_are_refused() -> None:
     assert m.color_table["wall"] == (240, 220, 0)
     with pytest.raises(MissionError, match=r"\[colors\]\.b: same colour as 'a'"):
         parse_mission(CUSTOM + '[colors]\na = "#102030"\nb = "#102030"\n', source="c.toml")
+
+
+def test_oversized_and_deeply_nested_missions_are_refused_at_the_door(tmp_path):
+    """Issue 13: /dev/zero was read until memory ran out, 2000x2000 grids were accepted,
+    nested arrays raised RecursionError (exit 1)."""
+    import os
+    from pathlib import Path
+
+    from rhtl.mission import MissionError, load_mission, parse_mission
+
+    paper = Path(__file__).resolve().parents[2] / "missions" / "paper.toml"
+    PAPER_TEXT = paper.read_text()
+    if os.path.exists("/dev/zero"):
+        with pytest.raises(MissionError, match="larger than"):
+            load_mission("/dev/zero")
+    big = tmp_path / "big.toml"
+    big.write_text(PAPER_TEXT.replace("size = [", "size = [2000, 2000] # [", 1))
+    with pytest.raises(MissionError, match=r"\[grid\]\.size.*too large"):
+        load_mission(big)
+    with pytest.raises(MissionError, match="nested"):
+        parse_mission("x = " + "[" * 5000 + "]" * 5000)
+    with pytest.raises(MissionError, match="nested"):
+        parse_mission("x = " + "[" * 20 + "]" * 20)
+    with pytest.raises(MissionError, match="sensing"):
+        parse_mission(PAPER_TEXT.replace("sensing = [", "sensing = [41, 41] # [", 1))
+    parse_mission(PAPER_TEXT)  # the paper's mission itself is fine
