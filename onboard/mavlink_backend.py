@@ -43,7 +43,7 @@ from onboard.backend import (
 )
 from onboard.dialect import AutopilotDialect
 from onboard.identity import DEFAULT_IDENTITY, MavIdentity
-from onboard.mavlink_port import MavlinkPort
+from onboard.mavlink_port import MavlinkPort, result_name
 from onboard.start_sequence import DEFAULT_ORIGIN, GeoPoint, StartReport, StartSequence
 from rhtl.clock import Clock
 
@@ -194,7 +194,23 @@ class MavlinkBackend:
         mode = self.dialect.arm_mode()
         if mode is not None and self._mode_name() != mode:
             self.set_mode(mode, timeout_s)
-        self.port.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="ARM")
+        result = self.port.command_result(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
+        if result is None:
+            # every ACK lost (issue 13: the runner then exited with the vehicle armed): the
+            # heartbeat decides, as everywhere else in this class
+            log.warning("ARM: no COMMAND_ACK after 3 tries; asking the heartbeat")
+            try:
+                self._wait(self._armed, timeout_s, "the heartbeat to report armed")
+            except BackendError:
+                raise BackendError(
+                    "ARM: no COMMAND_ACK after 3 tries and the heartbeat does not report armed"
+                ) from None
+            log.warning("ARM: ACK lost, armed confirmed from the heartbeat")
+            return
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            texts = self.port.last_texts(1)
+            why = f" ({texts[0]})" if texts else ""
+            raise BackendError(f"ARM refused by the autopilot: {result_name(result)}{why}")
         self._wait(self._armed, timeout_s, "the heartbeat to report armed")
 
     def disarm(self, timeout_s: float = 5.0) -> None:
