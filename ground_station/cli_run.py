@@ -40,6 +40,7 @@ from ground_station.cli_replay import planner_fingerprint
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
+from ground_station.run_guards import ChildWatch, finish_landing_on_interrupt
 from ground_station.run_outcome import judge_outcome
 from ground_station.run_stack import (
     Stack,
@@ -144,6 +145,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     observations = ObservationBuffer()
     floor: list[Any] = []
     exit_code = EXIT_OK
+    watch: ChildWatch | None = None
     sup = ProcessSupervisor(log_dir=run_dir / "logs")
     try:
         with terminate_on_sigterm():
@@ -181,6 +183,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 stack.pose_source.add_listener(recorder.write_pose)
                 wait_inputs(sup, poses, observations, args.startup_timeout_s, need_vision=True)
                 flight = make_flight(mission, stack, args, run_dir, poses)
+                watch = ChildWatch(sup, lambda why: _land_for(flight, why)).start()
                 recorder.write_json(RUN_TOPIC, {"event": "take_off", "t_s": stack.clock.now_s()})
                 runner = MissionRunner(
                     mission,
@@ -192,14 +195,26 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     duration_s=args.duration_s,
                     on_decision=_decision_sink(recorder, stack.session),
                     progress=progress,
+                    land_guard=lambda: finish_landing_on_interrupt(
+                        on_abandon=lambda: setattr(result, "end", "landing_abandoned")
+                    ),
                 )
-                result = runner.result
+                runner.result = result
                 runner.run()
+                if watch.death is not None:
+                    result.status, result.end = "failed", "child_exited"
+                    was = f" (the run then: {result.reason})" if result.reason else ""
+                    result.reason = f"{watch.death}; the vehicle was landed{was}"
                 exit_code = {"ok": EXIT_OK, "aborted": EXIT_ABORTED, "stuck": EXIT_ABORTED}.get(
                     result.status, EXIT_FAILED
                 )
             except KeyboardInterrupt:
                 result.status, result.reason = "interrupted", "interrupted (Ctrl-C or SIGTERM)"
+                if result.end == "landing_abandoned":
+                    result.reason += (
+                        "; the landing was abandoned by another one within 2 s: the vehicle "
+                        "may still be in the air"
+                    )
                 exit_code = EXIT_INTERRUPTED
             except (
                 Exception
@@ -212,6 +227,8 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 exit_code = EXIT_FAILED
                 print(f"rhtl run: {result.reason}", file=sys.stderr)
     finally:
+        if watch is not None:
+            watch.stop()
         sim_s = stack.clock.now_s() if stack is not None else 0.0
         _close_quietly(flight)
         stats = sitl_stats(stack.session) if stack is not None and args.sitl else None
@@ -283,6 +300,13 @@ def _decision_sink(recorder: RunRecorder, session: Any):
             session.put(key, json.dumps(doc, separators=(",", ":")).encode())
 
     return sink
+
+
+def _land_for(flight: Any, why: str) -> None:
+    """A child exited in flight: the flight interface lands (``child_exited``)."""
+    abort = getattr(flight, "abort", None)
+    if abort is not None:
+        abort("child_exited", why)
 
 
 def _quietly(fn: Any, what: str) -> None:

@@ -31,6 +31,7 @@ Design decisions:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import threading
@@ -276,6 +277,7 @@ class MissionRunner:
         retry_unknown_s: float = 2.0,
         on_decision: Callable[[dict[str, Any]], None] | None = None,
         progress: Callable[[str], None] | None = None,
+        land_guard: Callable[[], Any] | None = None,
     ) -> None:
         self.mission = mission
         self.controller = controller
@@ -289,6 +291,7 @@ class MissionRunner:
         self.retry_unknown_s = retry_unknown_s
         self.on_decision = on_decision
         self.progress = progress
+        self.land_guard = land_guard
         self.result = RunResult()
 
     def _mocap_cell(self, fallback: Cell) -> tuple[Cell, MocapPose | None]:
@@ -321,8 +324,10 @@ class MissionRunner:
         return res
 
     def _land(self) -> None:
+        guard = self.land_guard() if self.land_guard is not None else contextlib.nullcontext()
         try:
-            self.flight.land()
+            with guard:
+                self.flight.land()
         except Exception as exc:  # landing is best effort on the way out; report, never mask
             log.error("landing failed: %s", exc)
             if self.result.status == "ok":

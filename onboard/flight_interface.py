@@ -516,7 +516,15 @@ class FlightInterface:
 
     def abort(self, kind: str, reason: str) -> None:
         """Land now because something outside the loop failed (a child process died, ...),
-        with a failsafe entry ``kind``. Callable from any thread; idempotent."""
+        with a failsafe entry ``kind``. Callable from any thread; idempotent. Before take-off
+        it only stops the flight from starting."""
+        if self.safety.state in (State.DISARMED, State.ARMING) and self._loop_thread is None:
+            with self._cond:
+                if self._abort is None:
+                    self._abort = reason
+                    self._cond.notify_all()
+            self.safety.record_failsafe(self.clock_now_or_nan(), kind, reason, dedupe=False)
+            return
         self._loop_failed(kind, reason)
 
     def _latency_scale(self, t: float, telem: Any) -> float | None:

@@ -70,6 +70,6 @@ def test_a_refused_arm_names_the_result_and_the_reason() -> None:
     port = AckLessPort(ManualClock(), False, result=mavlink2.MAV_RESULT_DENIED)
     b = _backend(port)
     b._mode_name = lambda: "AUTO.LOITER"  # type: ignore[method-assign]
-    with pytest.raises(BackendError, match="DENIED.*not ready"):
+    with pytest.raises(BackendError, match=r"DENIED.*not ready"):
         b.arm()
     assert len(port.sent) == 1  # refused once, not sent again
