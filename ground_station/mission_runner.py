@@ -47,6 +47,7 @@ from rhtl.clock import Clock
 from rhtl.grid import Cell, Grid
 from rhtl.messages import MessageError, MocapPose, Observation
 from rhtl.mission import Mission
+from rhtl.publisher_lock import PublisherLock
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +140,7 @@ class PoseTracker:
         self._cond = threading.Condition()
         self._wall_s = 0.0
         self._listeners: list[Callable[[MocapPose], None]] = []
+        self.publisher = PublisherLock("the motion-capture pose key")
 
     def add_listener(self, fn: Callable[[MocapPose], None]) -> None:
         self._listeners.append(fn)
@@ -156,10 +158,14 @@ class PoseTracker:
             fn(pose)
 
     def on_sample(self, sample: Any) -> None:
+        """A pose from zenoh: decoded, and admitted only from the publisher locked on to
+        (:class:`rhtl.publisher_lock.PublisherLock`)."""
         try:
             pose = MocapPose.from_bytes(sample.payload.to_bytes())
         except MessageError as exc:
             log.debug("bad pose: %s", exc)
+            return
+        if not self.publisher.admit(sample):
             return
         self.on_pose(pose)
 

@@ -25,6 +25,7 @@ from mocap.backend import MocapBackend, RawPose
 from rhtl import keys
 from rhtl.frames import mocap_pose_to_enu, quat_to_matrix
 from rhtl.messages import MocapPose
+from rhtl.publisher_lock import put_with_source
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +67,7 @@ class MocapBridge:
         if not self._checked_tilt:
             self._checked_tilt = True
             self._check_up(pose)
-        self._pub.put(pose.to_bytes())
+        put_with_source(self._pub, pose.to_bytes(), pose.seq)
         self.stats.published += 1
         return pose
 

@@ -220,6 +220,9 @@ class FlightInterface:
         self.safety = SafetyMonitor(Rect.from_bounds(grid.extent_enu_m()), limits)
         self.safety.add_listener(self._publish_transition)
         self._forwarder = MocapForwarder(backend, pose_source, clock) if forward_mocap else None
+        lock = getattr(pose_source, "publisher", None)  # a second publisher on the pose key
+        if lock is not None and getattr(lock, "on_second_publisher", 1) is None:
+            lock.on_second_publisher = lambda why: self.mocap_fault(f"publisher: {why}")
         self._pub_setpoint = (
             session.declare_publisher(keys.flight_setpoint(vehicle))
             if session is not None
@@ -507,12 +510,7 @@ class FlightInterface:
     def mocap_fault(self, detail: str) -> None:
         """Motion capture can no longer be trusted (implausible, or a second publisher):
         hold, then land, named ``mocap_fault``. Callable from any thread."""
-        if self._abort is not None:
-            return
-        self.safety.record_failsafe(self.clock.now_s(), "mocap_fault", detail, dedupe=False)
-        self._publish_failsafes(len(self.safety.failsafes) - 1)
-        self._hold_now()
-        self._abort_and_land(f"motion capture fault: {detail}")
+        self.abort("mocap_fault", f"motion capture fault: {detail}")
 
     def abort(self, kind: str, reason: str) -> None:
         """Land now because something outside the loop failed (a child process died, ...),

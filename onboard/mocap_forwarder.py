@@ -35,6 +35,7 @@ from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled
 from rhtl.frames import enu_to_ned, quat_enu_flu_to_ned_frd
 from rhtl.messages import MessageError, MocapPose
+from rhtl.publisher_lock import PublisherLock
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +81,7 @@ class MocapSubscriber:
         self._received_clock_s = 0.0
         self.count = 0
         self._listeners: list[Callable[[MocapPose], None]] = []
+        self.publisher = PublisherLock("the motion-capture pose key")
         self._sub = session.declare_subscriber(keys.mocap_pose(vehicle), self._on_sample)
 
     def _on_sample(self, sample: Any) -> None:
@@ -87,6 +89,8 @@ class MocapSubscriber:
             pose = MocapPose.from_bytes(sample.payload.to_bytes())
         except MessageError as exc:
             log.debug("bad mocap pose: %s", exc)
+            return
+        if not self.publisher.admit(sample):
             return
         now_s = self.clock.now_s()
         with self._lock:

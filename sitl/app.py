@@ -46,6 +46,7 @@ from rhtl import keys
 from rhtl.clock import ManualClock
 from rhtl.messages import CameraFrame, ClockTick, MocapPose
 from rhtl.mission import Mission
+from rhtl.publisher_lock import put_with_source
 from sitl.ardupilot_dialect import ArduPilotDialect
 from sitl.autopilot import AutopilotCore, AutopilotSettings
 from sitl.controller import CascadeController
@@ -176,7 +177,7 @@ class Simulation:
     def _publish_mocap(self, pose: MocapPose) -> None:
         self.last_mocap = pose
         if self._pub_mocap is not None:
-            self._pub_mocap.put(pose.to_bytes())
+            put_with_source(self._pub_mocap, pose.to_bytes(), pose.seq)
 
     def step(self) -> None:
         with self._lock:

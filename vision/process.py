@@ -38,6 +38,7 @@ from rhtl import keys
 from rhtl.camera_model import CameraModel
 from rhtl.messages import CameraFrame, MessageError, MocapPose, Observation
 from rhtl.mission import Mission
+from rhtl.publisher_lock import PublisherLock
 from vision.classifier import CellClassifier, ClassifierParams
 from vision.color_table import ColorTable
 from vision.fusion import CellFusion
@@ -163,6 +164,7 @@ class VisionProcess:
         )
         self._worker = threading.Thread(target=self._run, name="vision-worker", daemon=True)
         self._worker.start()
+        self._pose_publisher = PublisherLock(f"{keys.mocap_pose(v)} (vision)")
         self._subs = [
             session.declare_subscriber(keys.mocap_pose(v), self._on_pose),
             session.declare_subscriber(keys.camera_frame(v), self._on_frame),
@@ -178,6 +180,8 @@ class VisionProcess:
                 self._cond.notify_all()
             if self.stats.poses_bad == 1:
                 log.warning("ignoring bad pose message on %s: %s", sample.key_expr, exc)
+            return
+        if not self._pose_publisher.admit(sample):  # a second pose publisher: refused
             return
         if self.poses.add(pose):
             with self._cond:
