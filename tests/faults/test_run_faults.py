@@ -102,3 +102,39 @@ def test_camera_dropping_every_frame_lands_without_observations(tmp_path: Path) 
     s = json.loads((run_dir / "summary.json").read_text())
     assert s["status"] == "aborted" and "no vision observation" in s["reason"], s
     assert s["violations"] == []
+
+
+def test_the_runner_killed_in_flight_leaves_the_vehicle_to_land(tmp_path: Path) -> None:
+    """kill -9 of `rhtl run` flying an external autopilot (the SITL standing in for a real
+    PX4 with the lab parameter set): no setpoints any more, the autopilot's offboard-loss
+    failsafe lands the vehicle. Whether the record survives is issue 15b's."""
+    from rhtl.processes import free_tcp_port
+    from sitl.testing import start_sitl
+
+    lab = str(REPO / "onboard" / "params" / "px4_mocap.params")
+    sitl = start_sitl(PAPER, speed=1.0, camera=True, extra_args=["--params", lab], timeout_s=30)
+    try:
+        proc = subprocess.Popen(
+            _rhtl("run", str(PAPER), "--autopilot", sitl.mavlink_client_url, "--mocap", "zenoh",
+                  "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--zenoh-connect",
+                  sitl.zenoh_endpoint, "--duration-s", "60", "--record", str(tmp_path / "r"),
+                  "--no-plot"),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            _wait_step(proc, 1)
+            assert sitl.truth()["armed"] and not sitl.truth()["on_ground"]
+            proc.kill()
+            proc.wait(10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        deadline = time.monotonic() + 40.0
+        truth = sitl.truth()
+        while time.monotonic() < deadline and not truth["on_ground"]:
+            time.sleep(0.5)
+            truth = sitl.truth()
+        assert truth["on_ground"], truth
+        assert truth["pos_enu_m"][2] < 0.1
+    finally:
+        sitl.stop()
