@@ -457,10 +457,10 @@ class FlightInterface:
         except Exception as exc:
             log.error("hold setpoint: %s", exc)
 
-    def _loop_failed(self, kind: str, reason: str) -> None:
+    def _loop_failed(self, kind: str, reason: str, detail: str | None = None) -> None:
         if self._abort is not None:
             return
-        self.safety.record_failsafe(self.clock.now_s(), kind, reason, dedupe=False)
+        self.safety.record_failsafe(self.clock_now_or_nan(), kind, detail or reason, dedupe=False)
         self._publish_failsafes(len(self.safety.failsafes) - 1)
         self._hold_now()
         self._abort_and_land(reason)
@@ -510,9 +510,9 @@ class FlightInterface:
     def mocap_fault(self, detail: str) -> None:
         """Motion capture can no longer be trusted (implausible, or a second publisher):
         hold, then land, named ``mocap_fault``. Callable from any thread."""
-        self.abort("mocap_fault", f"motion capture fault: {detail}")
+        self.abort("mocap_fault", f"motion capture fault: {detail}", detail)
 
-    def abort(self, kind: str, reason: str) -> None:
+    def abort(self, kind: str, reason: str, detail: str | None = None) -> None:
         """Land now because something outside the loop failed (a child process died, ...),
         with a failsafe entry ``kind``. Callable from any thread; idempotent. Before take-off
         it only stops the flight from starting."""
@@ -521,9 +521,11 @@ class FlightInterface:
                 if self._abort is None:
                     self._abort = reason
                     self._cond.notify_all()
-            self.safety.record_failsafe(self.clock_now_or_nan(), kind, reason, dedupe=False)
+            self.safety.record_failsafe(
+                self.clock_now_or_nan(), kind, detail or reason, dedupe=False
+            )
             return
-        self._loop_failed(kind, reason)
+        self._loop_failed(kind, reason, detail)
 
     def _latency_scale(self, t: float, telem: Any) -> float | None:
         """Speed factor for the measured latency; None when the vehicle must hold."""

@@ -62,7 +62,7 @@ class FakeAutopilot:
         if self.raise_on_setpoint is not None and self.setpoints == self.raise_on_setpoint:
             raise RuntimeError("Set changed size during iteration")
         if self.block_on_setpoint is not None and self.setpoints == self.block_on_setpoint:
-            threading.Event().wait(30.0)
+            threading.Event().wait(3.0)
 
     def land(self, timeout_s: float = 30.0) -> None:
         self.landed_calls += 1
@@ -138,6 +138,7 @@ def test_the_watchdog_lands_a_loop_that_stops_ticking() -> None:
     with pytest.raises(FlightAborted, match="no setpoint for"):
         fi.hold(5.0)
     assert time.monotonic() - t0 < 2.0
+    fi.land()  # joins the landing the watchdog started
     assert "loop_stalled" in _kinds(fi) and ap.landed_calls == 1
 
 
