@@ -382,6 +382,7 @@ def _summarise(
             "t_takeoff_s": None if result.t_takeoff_s is None else round(result.t_takeoff_s, 3),
             "flight_s": None if result.t_end_s is None else round(result.t_end_s - t0, 3),
             "truth": "sitl floor" if floor else "mission file",
+            "link": getattr(flight, "link_stats", None) if flight is not None else None,
         },
     )
 

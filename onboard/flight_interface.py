@@ -822,6 +822,13 @@ class FlightInterface:
         )
 
     @property
+    def link_stats(self) -> dict[str, Any] | None:
+        """The MAVLink link's counters (received, ignored, TIMESYNC round trip and loss)."""
+        port = getattr(self.backend, "port", None)
+        fn = getattr(port, "link_stats", None)
+        return None if fn is None else dict(fn())
+
+    @property
     def state(self) -> State:
         return self.safety.state
 

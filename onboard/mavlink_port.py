@@ -392,6 +392,8 @@ class MavlinkPort:
             "foreign_acks_ignored": self.foreign_acks_ignored,
             "timesync_sent": self.timesync_sent, "timesync_answered": self.timesync_answered,
             "rtt_ms": None if self._rtt_s is None else round(self._rtt_s * 1000, 1),
+            "timesync_loss": None if self.timesync_sent < 2 else round(
+                1.0 - self.timesync_answered / (self.timesync_sent - 1), 3),
         }  # fmt: skip
         if self.udp is not None:
             d.update(self.udp.stats())

@@ -135,6 +135,40 @@ def _udp_strangers(r: Rig) -> None:
     r.notes["foreign_datagrams"] = None if udp is None else udp.foreign_datagrams
 
 
+def _udp_flood(r: Rig) -> None:
+    """A UDP flood (about 10,000 datagrams a second for 3 s) at the flight's MAVLink port."""
+    import threading
+
+    port = int(r.backend.spec.port)
+    stop = threading.Event()
+    sent = [0]
+
+    def flood() -> None:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        junk = b"\xfd" + bytes(range(200))
+        try:
+            while not stop.is_set():
+                for _ in range(100):
+                    s.sendto(junk, ("127.0.0.1", port))
+                sent[0] += 100
+                time.sleep(0.01)
+        finally:
+            s.close()
+
+    t = threading.Thread(target=flood, daemon=True)
+    r.mark()
+    t.start()
+    try:
+        r.fi.hold(3.0)
+        r.fi.fly_to((3, 2))
+    finally:
+        stop.set()
+        t.join(2.0)
+    r.notes["flood_datagrams"] = sent[0]
+    udp = r.backend.port.udp
+    r.notes["foreign_datagrams"] = None if udp is None else udp.foreign_datagrams
+
+
 def _garbage_on_every_key(r: Rig) -> None:
     """NaN and absurd values on every key the flight and the runner read."""
     nan_pose = struct.pack("<4sBxxxQd3d4d", b"RPOS", 1, 9, math.nan, *([math.nan] * 3), 1, 0, 0, 0)
@@ -216,6 +250,7 @@ ROWS: tuple[Row, ...] = (
     Row("mocap_dropout_3s", _mocap_dropout(3.0), "landed", "mocap_lost", frozenset({"mocap_stale"})),
     Row("mavlink_link_lost", _link_lost, "emergency", "link_lost", frozenset({"mocap_stale"})),
     Row("new_udp_senders_mid_flight", _udp_strangers, "flying", None, frozenset({"mocap_stale"})),
+    Row("udp_flood_10k_per_s", _udp_flood, "flying", None, frozenset({"mocap_stale"})),
     Row("nan_and_garbage_on_every_key", _garbage_on_every_key, "flying", None, frozenset({"mocap_stale"})),
     Row("absurd_pose_values", _absurd_pose, "landed", "mocap_fault", frozenset({"mocap_stale"})),
     Row("second_pose_publisher", _forged_pose_stream, "landed", "mocap_fault", frozenset({"mocap_stale"})),
