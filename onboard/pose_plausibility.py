@@ -7,6 +7,8 @@ one and against the autopilot's own estimate, and names the first fault it finds
 
 * ``time_backwards``: capture time earlier than the previous pose's (a replay, or a second
   stream with another time base);
+* ``time_jump``: capture time more than ``max_time_jump_s`` after the previous pose's (a
+  stream that stalls that long has landed the vehicle already: mocap_lost at 0.5 s);
 * ``seq_backwards``: sequence number below the previous one (two publishers' counters
   interleaved; a real stream only moves forward, with gaps for lost samples);
 * ``too_fast``: the step from the previous pose implies a speed no quadrotor of this size
@@ -41,6 +43,7 @@ class PlausibilityLimits:
     max_estimate_gap_m: float = 0.35
     estimate_gap_for_s: float = 0.3
     baseline_samples: int = 10
+    max_time_jump_s: float = 2.0  # longer gaps land on mocap_lost (0.5 s) long before
 
 
 DEFAULT_PLAUSIBILITY = PlausibilityLimits()
@@ -71,6 +74,12 @@ class PosePlausibility:
             return PoseFault(
                 "time_backwards",
                 f"pose captured at {pose.t_s:.3f} s after one at {last.t_s:.3f} s",
+            )
+        if pose.t_s - last.t_s > lim.max_time_jump_s:
+            return PoseFault(
+                "time_jump",
+                f"pose captured {pose.t_s - last.t_s:.3f} s after the previous one "
+                f"(bound {lim.max_time_jump_s} s)",
             )
         if pose.seq < last.seq:
             return PoseFault("seq_backwards", f"pose seq {pose.seq} after {last.seq}")
