@@ -116,3 +116,49 @@ def test_strangers_are_ignored_counted_bounded_and_never_sent_to() -> None:
         ap.close()
         for s in strangers:
             s.close()
+
+
+def test_with_a_key_unsigned_frames_never_keep_the_link_alive() -> None:
+    """Issue 14.3: with signing, an unsigned heartbeat or telemetry frame from the locked
+    autopilot's own address does not refresh link health (counted, ignored)."""
+    key = bytes(range(32))
+    port_no = free_udp_port()
+    clock = WallClock()
+    port = MavlinkPort(f"udpin://127.0.0.1:{port_no}", clock, signing_key=key)
+    ap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ap.bind(("127.0.0.1", 0))
+    signed = mavlink2.MAVLink(_Out(), srcSystem=1, srcComponent=1)
+    signed.signing.secret_key = key
+    signed.signing.sign_outgoing = True
+    signed.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+    hb = mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 4, 3
+    )
+    stop = threading.Event()
+
+    def send_signed() -> None:
+        while not stop.is_set():
+            ap.sendto(bytes(hb.pack(signed)), ("127.0.0.1", port_no))
+            time.sleep(0.05)
+
+    t = threading.Thread(target=send_signed, daemon=True)
+    t.start()
+    try:
+        port.connect(timeout_s=5.0)
+        stop.set()
+        t.join(1.0)
+        time.sleep(0.1)
+        last = port.last_message_s()
+        assert last is not None
+        for k in range(40):  # unsigned, from the autopilot's own address and ids
+            ap.sendto(_heartbeat(), ("127.0.0.1", port_no))
+            ap.sendto(_lpn(k), ("127.0.0.1", port_no))
+            time.sleep(0.01)
+        time.sleep(0.2)
+        assert port.last_message_s() == last
+        assert port.unsigned_heartbeats_ignored >= 30
+        assert port.latest("LOCAL_POSITION_NED") is None
+    finally:
+        stop.set()
+        port.close()
+        ap.close()
