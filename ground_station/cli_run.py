@@ -15,10 +15,15 @@ Design decisions:
   (a child exiting, the autopilot refusing) lands if it can and exits 1; Ctrl-C or SIGTERM
   lands, stops the children and exits 130. In every case the recording, ``summary.json``
   and the figure are written for what was flown.
-* Progress goes to stderr, one line a decision; stdout gets the summary JSON at the end.
+* Progress goes to stderr (:mod:`ground_station.run_console`: a live status block on a
+  terminal, plain lines otherwise) and ends with a short human summary; the JSON is in
+  ``summary.json``, rewritten every two seconds while flying with status ``running``
+  (:mod:`ground_station.summary_file`), and on stdout only with ``--json``.
+* ``--live [PORT]`` serves the recording's channels over Foxglove's WebSocket protocol
+  while flying (the recorder's second sink); the port is tried before anything starts.
 * Keeping time at ``--speed 5`` on a small machine: zenoh downsamples camera frames and
   clock ticks on ingress (:func:`~ground_station.run_stack.open_ground_session`), the clock extrapolates between ticks
-  (:mod:`ground_station.sim_clock`), the SITL's pacer slows down instead of bursting
+  (:func:`rhtl.clock_source.follow_sim_clock`), the SITL's pacer slows down instead of bursting
   (its ``--max-lag-ms``), the GIL switch interval is 0.5 ms, this process and
   the SITL run at nice -5 when allowed and the vision process 10 below them. The failsafe
   limits are the flight interface's, in simulated seconds, except link loss: three missed
@@ -37,9 +42,10 @@ from pathlib import Path
 from typing import Any
 
 from ground_station.cli_replay import planner_fingerprint
-from ground_station.mission_runner import MissionRunner, ObservationBuffer, PoseTracker, RunResult
+from ground_station.mission_runner import MissionRunner, ObservationBuffer, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
+from ground_station.run_console import RunConsole, summary_lines
 from ground_station.run_guards import ChildWatch, finish_landing_on_interrupt
 from ground_station.run_outcome import judge_outcome
 from ground_station.run_stack import (
@@ -54,8 +60,9 @@ from ground_station.run_summary import (
     avoid_timeline_from_floor,
     avoid_timeline_from_mission,
     build_summary,
+    percentiles_ms,
 )
-from rhtl import keys
+from ground_station.summary_file import RUNNING, SUMMARY_NAME, PeriodicSummary, write_summary
 from rhtl.mission import (
     Mission,
     MissionError,
@@ -63,6 +70,7 @@ from rhtl.mission import (
     require_camera,
     require_flight_triggers,
 )
+from rhtl.pose_stream import PoseStream
 from rhtl.processes import ProcessSupervisor, terminate_on_sigterm
 
 log = logging.getLogger(__name__)
@@ -111,7 +119,10 @@ def main(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return EXIT_UNSAT
-    except (MissionError, ValueError) as exc:
+    except MissionError as exc:  # e.g. a misspelt proposition: names the file itself
+        print(f"rhtl run: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ValueError as exc:
         print(f"rhtl run: {mission.source}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
@@ -122,6 +133,14 @@ def main(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
+    if args.live_port is not None:
+        from ground_station.replay_live import check_port
+
+        try:
+            check_port(args.live_port)
+        except OSError as exc:
+            print(f"rhtl run: --live {args.live_port}: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     return fly(args, mission, controller)
 
 
@@ -136,9 +155,11 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     _raise_priority()
     run_dir = args.record
     wall0 = time.monotonic()
-    progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    console = None if args.quiet else RunConsole(sys.stderr)
+    progress = None if console is None else (lambda line: print(line, file=sys.stderr, flush=True))
+    periodic: PeriodicSummary | None = None
     result = RunResult()
-    poses = PoseTracker(mission.grid)  # replaced once the clock exists
+    poses = PoseStream(keep=1)  # replaced once the clock exists
     recorder: RunRecorder | None = None
     stack: Stack | None = None
     flight: Any = None
@@ -150,17 +171,39 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     try:
         with terminate_on_sigterm():
             try:
+                if console is not None:
+                    console.phase("starting", "SITL, vision" if args.sitl else "bridge, vision")
                 stack = start_stack(args, args.mission_path, sup)
-                poses = PoseTracker(mission.grid, restamp_clock=None if args.sitl else stack.clock)
+                if console is not None:
+                    console.phase("connecting", "waiting for motion capture and vision")
+                    stack.subscribers += [
+                        stack.session.declare_subscriber(key, cb)
+                        for key, cb in console.zenoh_listeners().items()
+                    ]
+                poses = PoseStream(
+                    stack.clock, keep=200_000, restamp_clock=None if args.sitl else stack.clock
+                )
                 observations = ObservationBuffer(restamp_clock=None if args.sitl else stack.clock)
                 (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
-                recorder = RunRecorder(run_dir / RECORDING_NAME, stack.clock)
+                recorder = RunRecorder(
+                    run_dir / RECORDING_NAME, stack.clock, mission=mission, live_port=args.live_port
+                )
+                if progress is not None and args.live_port is not None:
+                    progress(f"rhtl run: Foxglove live on ws://127.0.0.1:{recorder.live_port}")
+                # from here on a killed run leaves a summary that says "running", never "ok"
+                # (the closure reads result and flight as they are rebound below)
+                periodic = PeriodicSummary(
+                    run_dir / SUMMARY_NAME,
+                    lambda: _running_summary(
+                        args, mission, result, poses, floor, flight, wall0, stack
+                    ),
+                ).start()
                 recorder.attach(MISSION_ATTACHMENT, args.mission_path.read_bytes())
                 recorder.add_metadata(
                     "run",
                     {
                         "heuristic": args.heuristic,
-                        "speed": args.speed,
+                        "speed": str(args.speed),
                         "duration_s": str(args.duration_s),
                         "mode": "sitl" if args.sitl else "autopilot",
                         "mission": mission.name,
@@ -182,7 +225,8 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 subscribe_inputs(stack, poses, observations, floor)
                 stack.pose_source.add_listener(recorder.write_pose)
                 wait_inputs(sup, poses, observations, args.startup_timeout_s, need_vision=True)
-                flight = make_flight(mission, stack, args, run_dir, poses)
+                flight = make_flight(args.mission_path, stack, args, run_dir, sup)
+                (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
                 watch = ChildWatch(sup, lambda why: _land_for(flight, why)).start()
                 recorder.write_json(RUN_TOPIC, {"event": "take_off", "t_s": stack.clock.now_s()})
                 runner = MissionRunner(
@@ -193,18 +237,28 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     observations,
                     stack.clock,
                     duration_s=args.duration_s,
-                    on_decision=_decision_sink(recorder, stack.session),
-                    progress=progress,
+                    on_decision=_decision_sink(recorder, stack.session, console),
+                    progress=None if console is not None else progress,
                     land_guard=lambda: finish_landing_on_interrupt(
                         on_abandon=lambda: setattr(result, "end", "landing_abandoned")
                     ),
                 )
                 runner.result = result
                 runner.run()
-                if watch.death is not None:
+                death = watch.check_now()
+                if death is not None:
                     result.status, result.end = "failed", "child_exited"
                     was = f" (the run then: {result.reason})" if result.reason else ""
-                    result.reason = f"{watch.death}; the vehicle was landed{was}"
+                    landed = (
+                        "the autopilot's own offboard-loss failsafe lands the vehicle"
+                        if death.startswith("onboard")
+                        else "the vehicle was landed"
+                    )
+                    result.reason = f"{death}; {landed}{was}"
+                    result.failsafes.append(
+                        {"t_s": round(stack.clock.now_s(), 4), "kind": "child_exited",
+                         "detail": death}
+                    )  # fmt: skip
                 exit_code = {"ok": EXIT_OK, "aborted": EXIT_ABORTED, "stuck": EXIT_ABORTED}.get(
                     result.status, EXIT_FAILED
                 )
@@ -229,6 +283,10 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     finally:
         if watch is not None:
             watch.stop()
+        if periodic is not None:
+            periodic.stop()
+        if console is not None:
+            console.close()
         sim_s = stack.clock.now_s() if stack is not None else 0.0
         _close_quietly(flight)
         stats = sitl_stats(stack.session) if stack is not None and args.sitl else None
@@ -268,15 +326,20 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     exit_code = outcome.exit_code if exit_code != EXIT_INTERRUPTED else EXIT_INTERRUPTED
     if stats is not None:
         summary["sitl"] = stats
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if recorder is not None:  # what the recorder refused (did not decode) or failed to write
+        summary["recorder"] = {
+            "rejected": dict(recorder.rejected),
+            "errors": recorder.errors,
+            "flushes": recorder.flushes,
+        }
+    write_summary(run_dir / SUMMARY_NAME, summary)
     if args.plot and result.visited:
         _plot(mission, result, poses, run_dir)
-    print(json.dumps(summary))
+    if args.json:
+        print(json.dumps(summary))
     if progress is not None:
-        progress(
-            f"rhtl run: {summary['status']}; {len(summary['served'])} requests served, "
-            f"{len(summary['violations'])} violations; recorded to {run_dir}/"
-        )
+        for line in summary_lines(summary, str(run_dir)):
+            progress(line)
     return exit_code
 
 
@@ -291,15 +354,48 @@ def _raise_priority() -> None:
         log.info("running at normal priority (%s)", exc)
 
 
-def _decision_sink(recorder: RunRecorder, session: Any):
-    key = keys.planner_decision()
+def _running_summary(
+    args: RunArgs,
+    mission: Mission,
+    result: RunResult,
+    poses: PoseStream,
+    floor: list[Any],
+    flight: Any,
+    wall0: float,
+    stack: Stack,
+) -> dict[str, Any]:
+    """The summary of the flight so far; never "ok" (the run has not ended). Safety is not
+    judged here: ``track_safety`` over a whole flight's track costs ~0.35 s of CPU (18 000
+    poses), taken from the setpoint and motion-capture threads every period; it is judged
+    once, at the end (``violations`` and ``min_distance_to_avoid_m`` are null until then)."""
+    no_track = PoseStream(stack.clock, keep=1)
+    doc = _summarise(args, mission, result, no_track, [], flight, wall0, stack.clock.now_s())
+    doc["status"] = RUNNING
+    doc["reason"] = "the run has not ended (if it is not running, it was killed here)"
+    doc["violations"] = doc["min_distance_to_avoid_m"] = None
+    doc["poses"] = len(poses.track)
+    return doc
+
+
+def _decision_sink(recorder: RunRecorder, session: Any, console: RunConsole | None = None):
+    """Decisions go to the recording and the terminal; the flight interface gets its typed
+    command from the :class:`rhtl.onboard_client.OnboardClient` on
+    :func:`rhtl.keys.planner_decision`."""
 
     def sink(doc: dict[str, Any]) -> None:
         recorder.write_decision(doc)
-        with contextlib.suppress(Exception):
-            session.put(key, json.dumps(doc, separators=(",", ":")).encode())
+        if console is not None:
+            console.decision(doc)
 
     return sink
+
+
+def _flight_link(flight: Any) -> Any:
+    """The MAVLink link's counters as the flight interface reported them (or None)."""
+    stats = getattr(flight, "stats", None) if flight is not None else None
+    if isinstance(stats, dict):
+        return stats.get("link")
+    return getattr(flight, "link_stats", None) if flight is not None else None
 
 
 def _land_for(flight: Any, why: str) -> None:
@@ -342,11 +438,26 @@ def _flight_stats(flight: Any) -> tuple[float | None, list[Any]]:
     ]
 
 
+FLIGHT_TIMING = (
+    "setpoint_period_ms_p50", "setpoint_period_ms_p99", "setpoint_jitter_ms",
+    "mocap_to_setpoint_ms_p50", "mocap_to_setpoint_ms_p99", "setpoint_compute_ms_p99",
+    "decision_to_setpoint_ms_p50", "decision_to_setpoint_ms_p99", "max_excursion_m",
+    "setpoints_sent",
+)  # fmt: skip
+
+
+def _flight_timing(flight: Any) -> dict[str, Any]:
+    """The flight interface's timing figures as the onboard process last reported them."""
+    stats = getattr(flight, "stats", None) if flight is not None else None
+    doc = stats if isinstance(stats, dict) else {}
+    return {k: doc.get(k) for k in FLIGHT_TIMING}
+
+
 def _summarise(
     args: RunArgs,
     mission: Mission,
     result: RunResult,
-    poses: PoseTracker,
+    poses: PoseStream,
     floor: list[Any],
     flight: Any,
     wall0: float,
@@ -360,6 +471,7 @@ def _summarise(
             mission, result.visited, t0_s=result.t_takeoff_s or 0.0
         )
     hz, failsafes = _flight_stats(flight)
+    failsafes = [*result.failsafes, *failsafes]
     t0 = result.t_takeoff_s or 0.0
     return build_summary(
         mission=mission,
@@ -377,17 +489,19 @@ def _summarise(
         deferred=result.deferred,
         extra={
             "heuristic": args.heuristic,
-            "speed": args.speed,
+            "speed": str(args.speed),
             "decisions": len(result.decisions),
             "t_takeoff_s": None if result.t_takeoff_s is None else round(result.t_takeoff_s, 3),
             "flight_s": None if result.t_end_s is None else round(result.t_end_s - t0, 3),
             "truth": "sitl floor" if floor else "mission file",
-            "link": getattr(flight, "link_stats", None) if flight is not None else None,
+            "flight": _flight_timing(flight),
+            "planner_cpu_ms": percentiles_ms(result.planner_cpu_ms),
+            "link": _flight_link(flight),
         },
     )
 
 
-def _plot(mission: Mission, result: RunResult, poses: PoseTracker, run_dir: Path) -> None:
+def _plot(mission: Mission, result: RunResult, poses: PoseStream, run_dir: Path) -> None:
     from ground_station.cli_replay import draw_trajectory, sensed_requests
 
     try:

@@ -14,45 +14,24 @@ import datetime as _dt
 from dataclasses import dataclass
 from pathlib import Path
 
+from ground_station.errors import GroundStationError
+from rhtl.cli_options import Speed, parse_speed, positive_seconds, tcp_port
+from rhtl.cli_usage import OneLineParser
+
 CAMERA_RATE_HZ = (
     30.0  # the SITL's default; a real camera at another rate only changes the recorded rate
 )
 
 
-class UsageError(ValueError):
+class UsageError(GroundStationError, ValueError):
     """A bad command line; ``str()`` is the one-line message."""
 
 
-def _speed(text: str) -> str:
-    if text == "max":
-        return text
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a positive real-time factor or 'max', got {text!r}"
-        ) from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(
-            f"expected a positive real-time factor or 'max', got {text!r}"
-        )
-    return text
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a positive number of seconds, got {text!r}"
-        ) from None
-    if not v > 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return v
+LIVE_PORT = 8765  # Foxglove's default WebSocket port
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="rhtl run", description="Fly a whole mission end to end (SITL or real)."
     )
     ap.add_argument("mission", type=Path, help="mission TOML file")
@@ -70,14 +49,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--duration-s",
-        type=_positive,
+        type=positive_seconds,
         default=150.0,
         help="mission time before landing (default 150)",
     )
     ap.add_argument(
         "--speed",
-        type=_speed,
-        default="1",
+        type=parse_speed,
+        default=Speed(1.0),
         help="SITL real-time factor (default 1; 'max' as fast as possible)",
     )
     ap.add_argument(
@@ -133,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--camera-rate",
-        type=_positive,
+        type=positive_seconds,
         default=CAMERA_RATE_HZ,
         metavar="HZ",
         help=f"SITL camera frames per simulated second (default {CAMERA_RATE_HZ:g})",
@@ -146,11 +125,29 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--startup-timeout-s",
-        type=_positive,
+        type=positive_seconds,
         default=60.0,
         help="wall seconds each child may take to become ready (default 60)",
     )
+    ap.add_argument(
+        "--onboard", choices=("child", "remote"), default="child",
+        help="start the flight interface (`rhtl onboard`) as a child here (default), or use "
+        "one already running next to the autopilot (remote: --autopilot is then its business)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--setpoint-on-pose", action="store_true",
+        help="the onboard child computes a setpoint on each motion-capture pose",
+    )  # fmt: skip
     ap.add_argument("--no-plot", action="store_true", help="skip DIR/trajectory.png")
+    ap.add_argument(
+        "--live",
+        nargs="?",
+        type=tcp_port,
+        const=LIVE_PORT,
+        metavar="PORT",
+        help=f"serve the run over Foxglove WebSocket while flying (default port {LIVE_PORT})",
+    )
+    ap.add_argument("--json", action="store_true", help="also print summary.json on stdout")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
 
@@ -162,7 +159,7 @@ class RunArgs:
     autopilot: str | None
     mocap: str | None
     duration_s: float
-    speed: str
+    speed: Speed
     record: Path
     heuristic: str
     seed: int | None
@@ -177,6 +174,10 @@ class RunArgs:
     quiet: bool
     camera: tuple[str, ...] = ()  # `rhtl camera` options, real flights only
     gcs: str | None = None  # the SITL's GCS link (with --sitl)
+    live_port: int | None = None  # Foxglove WebSocket (--live)
+    json: bool = False  # print the summary on stdout (--json)
+    onboard: str = "child"  # child: start `rhtl onboard` here; remote: one runs elsewhere
+    setpoint_on_pose: bool = False
     insecure: bool = False
 
 
@@ -208,12 +209,16 @@ def parse_args(argv: list[str]) -> RunArgs:
             parse_link_url(ns.autopilot)
         except LinkUrlError as exc:
             raise UsageError(str(exc)) from None
-        if ns.speed != "1":
+        if ns.speed != Speed(1.0):
             raise UsageError("--speed is for the SITL; a real flight runs in real time")
     from rhtl.zenoh_config import ZenohEndpointError, make_config
 
-    try:
-        make_config(listen=[ns.zenoh_listen], connect=list(ns.zenoh_connect))
+    try:  # with --sitl only the syntax: the locators are chosen here (and follow security)
+        make_config(
+            listen=[ns.zenoh_listen],
+            connect=list(ns.zenoh_connect),
+            **({"security": None} if sitl else {}),
+        )
     except ZenohEndpointError as exc:
         raise UsageError(str(exc)) from None
     camera: tuple[str, ...] = ()
@@ -296,5 +301,9 @@ def parse_args(argv: list[str]) -> RunArgs:
         plot=not ns.no_plot,
         quiet=ns.quiet,
         gcs=ns.gcs,
+        live_port=ns.live,
+        json=ns.json,
+        onboard=ns.onboard,
+        setpoint_on_pose=ns.setpoint_on_pose,
         insecure=ns.insecure,
     )

@@ -58,6 +58,16 @@ class ChildWatch:
             except Exception:  # the watcher must not die silently
                 log.exception("child watch")
 
+    def check_now(self) -> str | None:
+        """One check at once, in the caller's thread (the run may have ended on the
+        consequences of a death before the next poll): the death, or None."""
+        if self.death is None:
+            try:
+                self.sup.check_alive()
+            except ChildError as exc:
+                self.death = str(exc).splitlines()[0]
+        return self.death
+
     def stop(self) -> None:
         self._stop.set()
         if self._thread.is_alive():

@@ -27,14 +27,16 @@ import threading
 import time
 from typing import Protocol
 
+from rhtl.errors import RhtlError
+
 log = logging.getLogger(__name__)
 
 
-class ClockClosed(RuntimeError):
+class ClockClosed(RhtlError, RuntimeError):
     """The clock was closed while someone waited on it."""
 
 
-class ClockStalled(TimeoutError):
+class ClockStalled(RhtlError, TimeoutError):
     """The followed clock source stopped ticking."""
 
 

@@ -59,6 +59,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Literal
 
+from ground_station.errors import GroundStationError
 from ground_station.planner.automata import Buchi, Dfa
 from ground_station.planner.deferral import (
     Deferred,
@@ -80,7 +81,8 @@ from ground_station.planner.transition_system import (
     transition_system_states,
 )
 from rhtl.grid import Cell
-from rhtl.mission import Mission
+from rhtl.mission import Mission, MissionError
+from rhtl.spelling import did_you_mean
 
 Heuristic = Literal["adaptive", "manhattan"]
 DecisionStatus = Literal["ok", "aborted", "stuck"]
@@ -92,7 +94,7 @@ UNKNOWN = "unknown"
 log = logging.getLogger(__name__)
 
 
-class Unsatisfiable(Exception):
+class Unsatisfiable(GroundStationError):
     """The global mission cannot be satisfied on this grid (Alg. 3 line 4)."""
 
 
@@ -109,9 +111,29 @@ class Decision:
     serviced: tuple[str, ...]  # requests served by being at `cell` (static first)
     g_state: str  # g_cur after the step
     deferred: tuple[Deferred, ...] = ()  # service requests in sight left out of φ_l
+    local_plan: tuple[Cell, ...] = ()  # the chosen local plan, its first cell to its end cell
 
 
 Plan = tuple[float, LocalPlan, GState]  # (d_plan, local plan, g_next)
+
+
+def check_propositions(mission: Mission) -> None:
+    """A proposition of ``[spec].global`` that names no static request but is spelt like one
+    (``phot`` for ``photo``) is a typo: refused as bad input (:class:`MissionError`, exit 2,
+    with the suggestion) instead of planned into an unsatisfiable mission (exit 3). A name
+    like no request (``survey``) is left to the planner, which reports the mission
+    unsatisfiable because that proposition labels no cell."""
+    from ground_station.planner.ltl import parse
+
+    known = set(mission.static_requests)
+    for p in sorted(parse(mission.spec.global_formula).props() - known):
+        hint = did_you_mean(p, known)
+        if hint:
+            raise MissionError(
+                mission.source,
+                "[spec].global",
+                f"unknown proposition '{p}' (no static request of that name){hint}",
+            )
 
 
 def format_g_state(g: GState) -> str:
@@ -164,6 +186,7 @@ class RecedingHorizonController:
             else ManhattanDistance()
         )
         # Alg. 3 lines 1-6
+        check_propositions(mission)
         self.buchi = to_buchi(mission.spec.global_formula)
         self.ts = build_transition_system(mission, self.metric)
         self.g = build_global_product(self.ts, self.buchi)
@@ -235,6 +258,7 @@ class RecedingHorizonController:
             serviced=serviced,
             g_state=format_g_state(self.g_cur),
             deferred=deferred,
+            local_plan=plan.cells(),
         )
 
     def memory(self) -> tuple:

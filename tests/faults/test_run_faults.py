@@ -47,7 +47,7 @@ def _pid(run_dir: Path, name: str) -> int:
     return next(int(c["pid"]) for c in manifest if c["name"] == name)
 
 
-@pytest.mark.parametrize("child", ["vision", "sitl"])
+@pytest.mark.parametrize("child", ["vision", "sitl", "onboard"])
 def test_a_child_killed_in_flight_is_named_and_the_run_fails(tmp_path: Path, child: str) -> None:
     run_dir = tmp_path / child
     proc = _start(run_dir)

@@ -10,7 +10,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from onboard.backend import BackendError
-from onboard.dialect import dialect_for
+from onboard.dialects import dialect_for
 from onboard.mavlink_backend import MavlinkBackend
 from rhtl.clock import ManualClock
 

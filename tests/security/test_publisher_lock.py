@@ -7,10 +7,9 @@ from __future__ import annotations
 import threading
 import time
 
-from ground_station.mission_runner import PoseTracker
 from rhtl import keys
-from rhtl.grid import Grid
 from rhtl.messages import MocapPose
+from rhtl.pose_stream import PoseStream
 from rhtl.processes import free_tcp_port
 from rhtl.publisher_lock import put_with_source
 from rhtl.zenoh_config import open_session
@@ -35,7 +34,7 @@ def test_poses_from_a_second_publisher_are_refused_and_reported() -> None:
     mocap = open_session(connect=[ep], security=None)
     forger = open_session(connect=[ep], security=None)
     try:
-        tracker = PoseTracker(Grid(size=(4, 4), cell_m=1.0, origin_enu_m=(0.0, 0.0)))
+        tracker = PoseStream(keep=1000)
         reported: list[str] = []
         seen = threading.Event()
         tracker.publisher.on_second_publisher = lambda why: (reported.append(why), seen.set())
