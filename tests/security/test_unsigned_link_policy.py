@@ -48,5 +48,8 @@ def test_rhtl_run_and_fly_refuse_an_unsigned_network_link() -> None:
     run = _run("run", str(MISSION), "--autopilot", "udpin://0.0.0.0:14540", "--mocap", "zenoh")
     assert run.returncode == 2 and "--insecure" in run.stderr and "signing" in run.stderr
     assert run.stderr.count("\n") == 1, run.stderr
-    fly = _run("fly", str(MISSION), "--path", "3,1", "--autopilot", "udpin://0.0.0.0:14540")
+    fly = _run(
+        "fly", str(MISSION), "--path", "3,1", "--autopilot", "udpin://0.0.0.0:14540",
+        "--zenoh-connect", "tcp/127.0.0.1:18999",
+    )  # fmt: skip
     assert fly.returncode == 2 and "--insecure" in fly.stderr, fly.stderr
