@@ -36,8 +36,8 @@ def _start(run_dir: Path, *extra: str) -> subprocess.Popen[str]:
 
 def _wait_step(proc: subprocess.Popen[str], step: int = 2) -> None:
     assert proc.stderr is not None
-    for line in proc.stderr:
-        if f" step {step:4d} " in line:
+    for line in proc.stderr:  # the console's " step N " (older: padded to 4)
+        if f" step {step} " in line or f" step {step:4d} " in line:
             return
     pytest.fail(f"rhtl run ended before flying: {proc.wait()}")
 
