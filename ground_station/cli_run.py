@@ -46,6 +46,8 @@ from ground_station.mission_runner import MissionRunner, ObservationBuffer, RunR
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
 from ground_station.run_console import RunConsole, summary_lines
+from ground_station.run_guards import ChildWatch, finish_landing_on_interrupt
+from ground_station.run_outcome import judge_outcome
 from ground_station.run_stack import (
     Stack,
     make_flight,
@@ -95,6 +97,12 @@ def main(argv: list[str]) -> int:
     except UsageError as exc:
         print(f"rhtl run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if not args.sitl and args.autopilot:
+        from rhtl.link_policy import unsigned_link_warning
+
+        warning = unsigned_link_warning(args.autopilot, args.signing_key, args.insecure)
+        if warning:
+            print(f"rhtl run: {warning}", file=sys.stderr)
     try:
         fleet = load_fleet(args.mission_path)
         if fleet.is_fleet:
@@ -189,6 +197,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     observations = ObservationBuffer()
     floor: list[Any] = []
     exit_code = EXIT_OK
+    watch: ChildWatch | None = None
     sup = ProcessSupervisor(log_dir=run_dir / "logs")
     try:
         with terminate_on_sigterm():
@@ -249,6 +258,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 wait_inputs(sup, poses, observations, args.startup_timeout_s, need_vision=True)
                 flight = make_flight(args.mission_path, stack, args, run_dir, sup)
                 (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
+                watch = ChildWatch(sup, lambda why: _land_for(flight, why)).start()
                 recorder.write_json(RUN_TOPIC, {"event": "take_off", "t_s": stack.clock.now_s()})
                 runner = MissionRunner(
                     mission,
@@ -260,23 +270,50 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     duration_s=args.duration_s,
                     on_decision=_decision_sink(recorder, stack.session, console),
                     progress=None if console is not None else progress,
+                    land_guard=lambda: finish_landing_on_interrupt(
+                        on_abandon=lambda: setattr(result, "end", "landing_abandoned")
+                    ),
                 )
-                result = runner.result
+                runner.result = result
                 runner.run()
+                death = watch.check_now()
+                if death is not None:
+                    result.status, result.end = "failed", "child_exited"
+                    was = f" (the run then: {result.reason})" if result.reason else ""
+                    landed = (
+                        "the autopilot's own offboard-loss failsafe lands the vehicle"
+                        if death.startswith("onboard")
+                        else "the vehicle was landed"
+                    )
+                    result.reason = f"{death}; {landed}{was}"
+                    result.failsafes.append(
+                        {"t_s": round(stack.clock.now_s(), 4), "kind": "child_exited",
+                         "detail": death}
+                    )  # fmt: skip
                 exit_code = {"ok": EXIT_OK, "aborted": EXIT_ABORTED, "stuck": EXIT_ABORTED}.get(
                     result.status, EXIT_FAILED
                 )
             except KeyboardInterrupt:
                 result.status, result.reason = "interrupted", "interrupted (Ctrl-C or SIGTERM)"
+                if result.end == "landing_abandoned":
+                    result.reason += (
+                        "; the landing was abandoned by another one within 2 s: the vehicle "
+                        "may still be in the air"
+                    )
                 exit_code = EXIT_INTERRUPTED
             except (
                 Exception
             ) as exc:  # any part failing: report it on one line, still write what we have
                 log.debug("run failed", exc_info=True)
                 result.status, result.reason = "failed", f"{type(exc).__name__}: {exc}"
+                result.end = result.end or (
+                    "child_exited" if type(exc).__name__ == "ChildError" else "exception"
+                )
                 exit_code = EXIT_FAILED
                 print(f"rhtl run: {result.reason}", file=sys.stderr)
     finally:
+        if watch is not None:
+            watch.stop()
         if periodic is not None:
             periodic.stop()
         if console is not None:
@@ -285,7 +322,12 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
         _close_quietly(flight)
         stats = sitl_stats(stack.session) if stack is not None and args.sitl else None
         if recorder is not None:
-            recorder.write_json(RUN_TOPIC, {"event": "end", "status": result.status, "t_s": sim_s})
+            _quietly(
+                lambda: recorder.write_json(
+                    RUN_TOPIC, {"event": "end", "status": result.status, "t_s": sim_s}
+                ),
+                "recording the end",
+            )
         if stack is not None:
             for close in stack.closers:
                 try:
@@ -296,12 +338,23 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 with contextlib.suppress(Exception):
                     sub.undeclare()
         if recorder is not None:
-            recorder.close()
+            _quietly(recorder.close, "closing the recording")
         if stack is not None:
             with contextlib.suppress(Exception):
                 stack.session.close()
         sup.close()
-    summary = _summarise(args, mission, result, poses, floor, flight, wall0, sim_s)
+    try:
+        summary = _summarise(args, mission, result, poses, floor, flight, wall0, sim_s)
+    except Exception as exc:  # never lose the summary: write what is known, say why
+        log.exception("summarising the run")
+        result.status, result.end = "failed", "exception"
+        result.reason = f"summary failed: {type(exc).__name__}: {exc}; run: {result.reason}"
+        summary = {"mission": mission.name, "violations": [], "failsafes": [], "served": []}
+    outcome = judge_outcome(
+        result.status, result.reason, summary["violations"], summary["failsafes"], result.end
+    )
+    summary.update(outcome.to_json_dict())
+    exit_code = outcome.exit_code if exit_code != EXIT_INTERRUPTED else EXIT_INTERRUPTED
     if stats is not None:
         summary["sitl"] = stats
     if recorder is not None:  # what the recorder refused (did not decode) or failed to write
@@ -368,6 +421,29 @@ def _decision_sink(recorder: RunRecorder, session: Any, console: RunConsole | No
     return sink
 
 
+def _flight_link(flight: Any) -> Any:
+    """The MAVLink link's counters as the flight interface reported them (or None)."""
+    stats = getattr(flight, "stats", None) if flight is not None else None
+    if isinstance(stats, dict):
+        return stats.get("link")
+    return getattr(flight, "link_stats", None) if flight is not None else None
+
+
+def _land_for(flight: Any, why: str) -> None:
+    """A child exited in flight: the flight interface lands (``child_exited``)."""
+    abort = getattr(flight, "abort", None)
+    if abort is not None:
+        abort("child_exited", why)
+
+
+def _quietly(fn: Any, what: str) -> None:
+    """Shutting down: a failing step is logged, never allowed to lose ``summary.json``."""
+    try:
+        fn()
+    except Exception as exc:
+        log.warning("%s: %s: %s", what, type(exc).__name__, exc)
+
+
 def _close_quietly(flight: Any) -> None:
     if flight is None:
         return
@@ -426,6 +502,7 @@ def _summarise(
             mission, result.visited, t0_s=result.t_takeoff_s or 0.0
         )
     hz, failsafes = _flight_stats(flight)
+    failsafes = [*result.failsafes, *failsafes]
     t0 = result.t_takeoff_s or 0.0
     return build_summary(
         mission=mission,
@@ -450,6 +527,7 @@ def _summarise(
             "truth": "sitl floor" if floor else "mission file",
             "flight": _flight_timing(flight),
             "planner_cpu_ms": percentiles_ms(result.planner_cpu_ms),
+            "link": _flight_link(flight),
         },
     )
 

@@ -100,6 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--signing-key", help="MAVLink 2 signing key (hex or passphrase)")
     ap.add_argument(
+        "--insecure",
+        action="store_true",
+        help="fly a non-loopback autopilot link without MAVLink signing (warned on every start)",
+    )
+    ap.add_argument(
         "--gcs",
         metavar="URL",
         help="with --sitl: also send the SITL's GCS link here (udpout:127.0.0.1:14550 for "
@@ -173,6 +178,7 @@ class RunArgs:
     json: bool = False  # print the summary on stdout (--json)
     onboard: str = "child"  # child: start `rhtl onboard` here; remote: one runs elsewhere
     setpoint_on_pose: bool = False
+    insecure: bool = False
 
 
 def parse_args(argv: list[str]) -> RunArgs:
@@ -266,6 +272,13 @@ def parse_args(argv: list[str]) -> RunArgs:
         )
     if ns.frame_every < 0:
         raise UsageError(f"--frame-every {ns.frame_every}: expected an integer >= 0")
+    if not sitl:
+        from rhtl.link_policy import UnsignedLinkRefused, unsigned_link_warning
+
+        try:
+            unsigned_link_warning(ns.autopilot, ns.signing_key, ns.insecure)
+        except UnsignedLinkRefused as exc:
+            raise UsageError(str(exc)) from None
     record = ns.record or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     return RunArgs(
         mission_path=ns.mission,
@@ -292,4 +305,5 @@ def parse_args(argv: list[str]) -> RunArgs:
         json=ns.json,
         onboard=ns.onboard,
         setpoint_on_pose=ns.setpoint_on_pose,
+        insecure=ns.insecure,
     )

@@ -84,6 +84,7 @@ class OnboardClient:
         self._sent_s = 0.0
         self._took_off = False
         self._lost: str | None = None
+        self._local_abort: str | None = None  # abort(): this side gave up the flight
         self._stop = threading.Event()
         self._pub_cmd = session.declare_publisher(keys.planner_decision(vehicle))
         self._pub_hb = session.declare_publisher(keys.planner_heartbeat(vehicle))
@@ -158,11 +159,24 @@ class OnboardClient:
         return cmd.seq
 
     # ------------------------------------------------------------------ waiting
+    def abort(self, kind: str, reason: str) -> None:
+        """Land now because something on this side failed (a child process exited, ...):
+        the land command goes out at once and every waiting verb raises
+        :class:`FlightAborted` with ``reason``; :meth:`land` then waits for the ground."""
+        log.error("aborting the flight (%s): %s", kind, reason)
+        with self._cond:
+            self._local_abort = reason
+            self._cond.notify_all()
+        if self._took_off:
+            self._send("land")
+
     def _check(self, seq: int) -> None:
         """Raise if the onboard process is lost or the flight was aborted (caller holds the
         condition)."""
         if self._lost is not None:
             raise OnboardLost(self._lost)
+        if self._local_abort is not None:
+            raise FlightAborted(self._local_abort)
         now, wall = self.clock.now_s(), time.monotonic()
         if self.state is not None:
             if (

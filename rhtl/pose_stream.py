@@ -26,6 +26,7 @@ from typing import Any
 from rhtl import keys
 from rhtl.clock import Clock, ClockClosed, ClockStalled
 from rhtl.messages import MocapPose, decode_sample
+from rhtl.publisher_lock import PublisherLock
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +46,8 @@ class PoseStream:
         self._clock_s: float | None = None
         self._listeners: list[Callable[[MocapPose], None]] = []
         self._sub: Any = None
+        # one publisher per stream (issue 14): others refused, the first of them reported
+        self.publisher = PublisherLock("the motion-capture pose key")
 
     def subscribe(self, session: Any, vehicle: str = keys.DEFAULT_VEHICLE) -> PoseStream:
         """Feed this stream from :func:`rhtl.keys.mocap_pose` on ``session``."""
@@ -55,8 +58,10 @@ class PoseStream:
         self._listeners.append(fn)
 
     def on_sample(self, sample: Any) -> None:
+        """A pose from zenoh: decoded, and admitted only from the publisher locked on to
+        (:class:`rhtl.publisher_lock.PublisherLock`)."""
         pose = decode_sample(sample, MocapPose.from_bytes, "mocap pose", log)
-        if pose is not None:
+        if pose is not None and self.publisher.admit(sample):
             self.on_pose(pose)
 
     def on_pose(self, pose: MocapPose) -> None:
