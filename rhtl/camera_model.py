@@ -47,17 +47,14 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from rhtl.errors import RhtlError
 from rhtl.frames import R_FLU_FROM_CAM, Vec3, quat_from_euler, quat_to_matrix
 from rhtl.messages import CameraIntrinsics
-from rhtl.mission_fields import FieldReader, short
 
 DISTORTION_LENGTHS = (0, 4, 5, 8, 12)
 
@@ -250,86 +247,3 @@ def default_intrinsics(
     """The default camera (see the module docstring for the formula)."""
     f = min(width, height) * altitude_m / ((max(sensing) + 1) * cell_m)
     return CameraIntrinsics(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
-
-
-# ----------------------------------------------------------------------------- parsing
-
-
-def parse_camera(reader: FieldReader, t: Mapping[str, Any], base_dir: Path | None) -> CameraSpec:
-    """The ``[camera]`` table; a named calibration file is read (relative to ``base_dir``)."""
-    reader.unknown_keys(
-        t,
-        {"calibration", "intrinsics", "distortion", "offset_flu_m", "rotation_flu_rpy_deg"},
-        "[camera]",
-    )
-    model: CameraModel | None = None
-    if "calibration" in t and ("intrinsics" in t or "distortion" in t):
-        raise reader.fail(
-            "[camera].calibration",
-            "give a calibration file or inline intrinsics/distortion, not both",
-        )
-    if "calibration" in t:
-        name = t["calibration"]
-        if not isinstance(name, str) or not name:
-            raise reader.fail("[camera].calibration", f"expected a file name, got {short(name)}")
-        path = Path(name)
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
-        from rhtl.camera_file import read_calibration_file
-
-        try:
-            model = read_calibration_file(path)
-        except CameraModelError as exc:
-            raise reader.fail("[camera].calibration", str(exc)) from None
-    elif "intrinsics" in t:
-        k = reader.table(t, "intrinsics", "[camera].intrinsics")
-        reader.unknown_keys(k, {"width", "height", "fx", "fy", "cx", "cy"}, "[camera].intrinsics")
-        for key in ("width", "height", "fx", "fy", "cx", "cy"):
-            if key not in k:
-                raise reader.fail(f"[camera].intrinsics.{key}", "missing key")
-        w = reader.integer(k["width"], "[camera].intrinsics.width", minimum=8)
-        h = reader.integer(k["height"], "[camera].intrinsics.height", minimum=8)
-        fx = reader.number(k["fx"], "[camera].intrinsics.fx", positive=True)
-        fy = reader.number(k["fy"], "[camera].intrinsics.fy", positive=True)
-        cx = reader.number(k["cx"], "[camera].intrinsics.cx")
-        cy = reader.number(k["cy"], "[camera].intrinsics.cy")
-        dist: tuple[float, ...] = ()
-        if "distortion" in t:
-            dist = reader.numbers(
-                t["distortion"], "[camera].distortion", (4, 5, 8, 12), "(k1 k2 p1 p2 [k3 ...])"
-            )
-        try:
-            model = CameraModel(CameraIntrinsics(w, h, fx, fy, cx, cy), dist, reader.source)
-            _ = model.max_radius  # refuses coefficients that fold the image
-        except CameraModelError as exc:
-            raise reader.fail("[camera].distortion", str(exc).split(": ", 1)[1]) from None
-    elif "distortion" in t:
-        raise reader.fail(
-            "[camera].distortion",
-            "distortion needs the intrinsics it was calibrated with ([camera].intrinsics or calibration)",
-        )
-    offset = (0.0, 0.0, 0.0)
-    if "offset_flu_m" in t:
-        offset = _vec3(
-            reader.numbers(t["offset_flu_m"], "[camera].offset_flu_m", 3, "(forward, left, up m)")
-        )
-    rpy = (0.0, 0.0, 0.0)
-    if "rotation_flu_rpy_deg" in t:
-        rpy = _vec3(
-            reader.numbers(
-                t["rotation_flu_rpy_deg"],
-                "[camera].rotation_flu_rpy_deg",
-                3,
-                "(roll, pitch, yaw degrees)",
-            )
-        )
-        if any(abs(a) > 180.0 for a in rpy):
-            raise reader.fail(
-                "[camera].rotation_flu_rpy_deg",
-                f"expected angles in -180..180 degrees, got {list(rpy)}",
-            )
-    return CameraSpec(model=model, mount=CameraMount(offset_flu_m=offset, rotation_flu_rpy_deg=rpy))
-
-
-def _vec3(v: Sequence[float]) -> Vec3:
-    return (float(v[0]), float(v[1]), float(v[2]))

@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rhtl.camera_model import CameraModel, CameraSpec, default_intrinsics, parse_camera
+from rhtl.camera_model import CameraModel, CameraSpec, default_intrinsics
+from rhtl.camera_table import parse_camera
 from rhtl.colors import MissionColors, check_camera_colors, default_colors, parse_colors
 from rhtl.grid import Cell, Grid
 from rhtl.messages import CameraIntrinsics
