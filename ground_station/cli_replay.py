@@ -302,7 +302,7 @@ def _replay_fleet(
 ) -> int:
     """A fleet run (:mod:`ground_station.fleet_replay`)."""
     from ground_station.fleet_replay import JOURNAL_TOPIC, planner_for, replay_journal
-    from ground_station.recording import iter_messages
+    from ground_station.recording_reader import raw_messages
     from rhtl.fleet import load_fleet, parse_fleet
 
     meta = dict(rec.metadata.get("run", {}))
@@ -319,9 +319,7 @@ def _replay_fleet(
     except (RecordingError, MissionError) as exc:
         print(f"rhtl replay: {exc}", file=sys.stderr)
         return 2
-    entries = (
-        json.loads(data) for topic, _, _, data in iter_messages(rec.path) if topic == JOURNAL_TOPIC
-    )
+    entries = (json.loads(m.data) for m in raw_messages(rec.path) if m.topic == JOURNAL_TOPIC)
     doc = replay_journal(planner, entries)
     doc["fleet"] = list(fleet.names)
     print(json.dumps(doc), file=out)

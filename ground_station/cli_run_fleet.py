@@ -2,7 +2,9 @@
 
 One ``rhtl sitl FLEET.toml`` child (one world; vehicle i on MAVLink 14540 + i style ports
 from a free base port, system id i + 1), one ``rhtl vision FLEET.toml --vehicle NAME``
-child per vehicle, and in this process one flight interface and one
+child per vehicle, one ``rhtl onboard FLEET.toml --vehicle NAME`` child per vehicle (its
+own MAVLink endpoint, ``rhtl/NAME/…`` keys, preflight against the lab parameter set), and
+in this process one :class:`~rhtl.onboard_client.OnboardClient` and one
 :class:`~ground_station.mission_runner.MissionRunner` per vehicle (a thread each), all
 deciding through one :class:`~ground_station.planner.fleet_planner.FleetPlanner`
 (:class:`~ground_station.fleet_controller.FleetVehicleController`).
@@ -15,11 +17,13 @@ with ``--plot``, ``DIR/trajectory.png`` (each vehicle in its own colour).
 
 Design decisions and limits:
 
-* The flight interfaces run in this process. Since issue 12 a one-vehicle ``rhtl run``
-  drives an ``rhtl onboard`` child over zenoh instead; the fleet has not switched yet (one
-  ``rhtl onboard FLEET.toml --vehicle NAME`` per vehicle and an ``OnboardClient(vehicle=…)``
-  each, once ``rhtl onboard`` reads a fleet file and its preflight knows the fleet's
-  parameter sets).
+* The planners talk to the flight interfaces only across the process boundary (issue 12's
+  decision/arrival/state messages, one vehicle's keys each). A lost onboard process (it
+  exits, or its state stops) fails that vehicle's runner with the reason (``OnboardLost``);
+  the other vehicles fly on and land, the failed one keeps its reservation on the cell its
+  motion capture shows (nobody flies into it) and its autopilot lands it on offboard loss;
+  the fleet's status is then not "ok". Only the SITL and vision children are fatal to the
+  whole run.
 * ``DIR/run.mcap`` holds the mission, every vehicle's motion capture
   (``rhtl/<name>/mocap/pose``) and the fleet journal (every decision with its inputs, every
   reservation move, in the planner's order); ``rhtl replay DIR`` re-runs a fresh fleet
@@ -35,7 +39,6 @@ Design decisions and limits:
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import logging
 import math
@@ -54,14 +57,20 @@ from ground_station.recording import (
     MISSION_ATTACHMENT,
     RECORDING_NAME,
     RunRecorder,
-    pose_to_json,
 )
 from ground_station.run_args import RunArgs
-from ground_station.run_stack import LINK_LOST_S, VISION_NICE, open_ground_session, sitl_stats
+from ground_station.run_stack import (
+    LINK_LOST_S,
+    VISION_NICE,
+    open_ground_session,
+    sitl_params,
+    sitl_stats,
+)
 from rhtl import keys
 from rhtl.clock_source import follow_sim_clock
 from rhtl.fleet import Fleet
 from rhtl.messages import MocapPose
+from rhtl.onboard_client import OnboardClient, child_alive_check
 from rhtl.pose_stream import PoseStream
 from rhtl.processes import ProcessSupervisor, rhtl_argv
 from sitl.testing import free_tcp_port, free_udp_port
@@ -110,7 +119,6 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     decisions: dict[str, list[dict[str, Any]]] = {v: [] for v in names}
     fleet_decisions: list[FleetDecision] = []
     flights: list[Any] = []
-    backends: list[Any] = []
     subscribers: list[Any] = []
     session: Any = None
     recorder: RunRecorder | None = None
@@ -119,11 +127,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     wall0 = time.monotonic()
     clock: Any = None
     try:
-        from onboard.param_sets import param_file
-
         zport, mport = free_tcp_port(), _udp_base(n)
         endpoint = f"tcp/127.0.0.1:{zport}"
-        argv = [str(args.mission_path), "--params", str(param_file("px4")), "--gcs", "none",
+        argv = [str(args.mission_path), "--params", str(sitl_params(args.mission_path, run_dir)), "--gcs", "none",
                 "--mavlink", f"udpout:127.0.0.1:{mport}", "--zenoh-listen", endpoint,
                 "--speed", str(args.speed), "--camera-rate", f"{args.camera_rate_hz:g}"]  # fmt: skip
         if args.seed is not None:
@@ -170,13 +176,8 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                 raise RuntimeError(
                     f"{name}: no vision observation within {args.startup_timeout_s:.0f} s"
                 )
-        from onboard.flight_interface import FlightInterface
-        from onboard.mavlink_backend import MavlinkBackend
-        from onboard.safety import DEFAULT_LIMITS
-
-        limits = dataclasses.replace(
-            DEFAULT_LIMITS, link_lost_s=max(DEFAULT_LIMITS.link_lost_s, LINK_LOST_S)
-        )
+        onboard = start_onboards(args, fleet, sup, mport, [endpoint, own], run_dir)
+        (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
         params = {"claim_ttl": 10.0, "livelock": 120.0, "aside_for": 5.0}
         planner = FleetPlanner(
             fleet,
@@ -196,8 +197,8 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         for v in fleet.vehicles:
             poses[v.name].add_listener(_pose_recorder(recorder, keys.mocap_pose(v.name)))
 
-        # (planner/decision carries FlightCommands to an ``rhtl onboard`` process since issue
-        # 12; the in-process flight interfaces here need none, so only claims go out)
+        # each OnboardClient publishes its vehicle's FlightCommands on rhtl/<v>/planner/decision;
+        # the fleet's claims go out here
         claim_pubs = {v: session.declare_publisher(keys.planner_claim(v)) for v in names}
 
         def publish(fd: FleetDecision) -> None:
@@ -215,20 +216,10 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
 
         lock = threading.Lock()
         runners: list[MissionRunner] = []
-        for i, v in enumerate(fleet.vehicles):
-            (run_dir / v.name).mkdir(parents=True, exist_ok=True)
-            backend = MavlinkBackend(
-                f"udpin://127.0.0.1:{mport + i}",
-                clock,
-                tlog_path=str(run_dir / v.name / "flight.tlog"),
-            )
-            backend.connect()
-            backends.append(backend)
-            flight = FlightInterface(
-                backend, v.mission.grid, v.vehicle.altitude_m, clock, poses[v.name],
-                session=session, limits=limits, vehicle=v.name,
-            )  # fmt: skip
+        for v in fleet.vehicles:
+            flight = OnboardClient(session, clock, vehicle=v.name, check_alive=onboard[v.name])
             flights.append(flight)
+            flight.wait_ready(args.startup_timeout_s)
             ctl = FleetVehicleController(planner, v.name, clock, lock, publish, journal=journal)
             poses[v.name].add_listener(ctl.on_pose)
             runner = MissionRunner(
@@ -256,7 +247,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         while any(t.is_alive() for t in threads):
             for t in threads:
                 t.join(0.5)
-            sup.check_alive()
+            # the SITL and vision are the whole fleet's; a lost onboard fails its vehicle only
+            if any(c.poll() is not None for c in sup.children if not c.name.startswith("onboard-")):
+                sup.check_alive()
         failure = "; ".join(errors)
     except KeyboardInterrupt:
         failure = "interrupted (Ctrl-C or SIGTERM)"
@@ -266,9 +259,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         print(f"rhtl run: {failure}", file=sys.stderr)
     finally:
         sim_s = clock.now_s() if clock is not None else 0.0
-        for b in backends:
+        for f in flights:
             with contextlib.suppress(Exception):
-                b.close()
+                f.close()
         for ps in poses.values():
             with contextlib.suppress(Exception):
                 ps.close()
@@ -307,6 +300,36 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     return EXIT_OK if summary["status"] == "ok" else (EXIT_FAILED if failure else EXIT_ABORTED)
 
 
+def start_onboards(
+    args: RunArgs,
+    fleet: Fleet,
+    sup: ProcessSupervisor,
+    mavlink_base: int,
+    connect: list[str],
+    run_dir: Any,
+) -> dict[str, Callable[[], None]]:
+    """One ``rhtl onboard FLEET.toml --vehicle NAME`` child per vehicle (vehicle i's
+    autopilot on ``mavlink_base + i``, its ``DIR/NAME/flight.tlog``), all started before
+    any is waited for; returns each vehicle's ``check_alive`` for its
+    :class:`~rhtl.onboard_client.OnboardClient`. Link loss as for one vehicle
+    (:func:`ground_station.run_stack.onboard_argv`: three missed heartbeats)."""
+    children = {}
+    for i, v in enumerate(fleet.vehicles):
+        (run_dir / v.name).mkdir(parents=True, exist_ok=True)
+        argv = [str(args.mission_path), "--vehicle", v.name,
+                "--autopilot", f"udpin://127.0.0.1:{mavlink_base + i}",
+                "--tlog", str(run_dir / v.name / "flight.tlog"),
+                "--link-lost-s", f"{LINK_LOST_S:g}",
+                "--startup-timeout-s", f"{args.startup_timeout_s:g}", "--sim-clock"]  # fmt: skip
+        argv += [a for ep in connect for a in ("--zenoh-connect", ep)]
+        if args.setpoint_on_pose:
+            argv.append("--setpoint-on-pose")
+        children[v.name] = sup.start(f"onboard-{v.name}", rhtl_argv("onboard", *argv))
+    for child in children.values():
+        child.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
+    return {name: child_alive_check(child) for name, child in children.items()}
+
+
 def claim_message(fd: FleetDecision, t_s: float) -> dict[str, Any]:
     """What a fleet planner publishes on ``rhtl/<vehicle>/planner/claim`` after a decision:
     its reservation and its claims (a planner elsewhere would build its book from these)."""
@@ -325,7 +348,9 @@ def claim_message(fd: FleetDecision, t_s: float) -> dict[str, Any]:
 
 def _pose_recorder(recorder: RunRecorder, topic: str) -> Callable[[MocapPose], None]:
     def record(p: MocapPose) -> None:
-        recorder.write_json(topic, pose_to_json(p), schema="foxglove.PoseInFrame", t_s=p.t_s)
+        doc = {"t_s": p.t_s, "pos_enu_m": list(p.pos_enu_m), "seq": p.seq,
+               "quat_enu_flu_wxyz": list(p.quat_enu_flu_wxyz)}  # fmt: skip
+        recorder.write_json(topic, doc, t_s=p.t_s)
 
     return record
 
@@ -387,6 +412,11 @@ def fleet_summary(
         status = "ok"
     else:
         status = next(r.status for r in results.values() if r.status != "ok")
+        failure = "; ".join(
+            f"{v}: {r.status}" + (f" ({r.reason})" if r.reason else "")
+            for v, r in results.items()
+            if r.status != "ok"
+        )
     vehicles = {}
     for v in names:
         res = results[v]

@@ -118,11 +118,13 @@ def open_ground_session(
 def sitl_params(mission_path: Path, run_dir: Path) -> Path:
     """The SITL's parameter set: the lab's (:mod:`onboard.param_sets`) for this mission's
     altitude, as ``rhtl preflight --fix --mission`` leaves a real vehicle, so the onboard
-    process's preflight check passes for any mission altitude."""
+    process's preflight check passes for any mission altitude. A fleet's SITL takes one set
+    for every vehicle: it is rendered for the lowest vehicle (the altitude rules are upper
+    bounds, ``MIS_TAKEOFF_ALT <= altitude``, so every vehicle's preflight passes)."""
     from onboard.param_sets import LabContext, Px4Dialect, render
-    from rhtl.mission import load_mission
+    from rhtl.fleet import load_fleet
 
-    altitude_m = load_mission(mission_path).vehicle.altitude_m
+    altitude_m = min(v.vehicle.altitude_m for v in load_fleet(mission_path).vehicles)
     path = run_dir / "px4_mocap.params"  # the lab set, rendered for this mission
     path.write_text(render(Px4Dialect(), LabContext(altitude_m=altitude_m)), encoding="utf-8")
     return path

@@ -1,5 +1,8 @@
 """``rhtl onboard MISSION.toml --autopilot URL``: the flight interface as its own process.
 
+With a fleet file (``[[vehicles]]``), ``--vehicle NAME`` picks the vehicle: its grid
+position, altitude and zenoh keys ``rhtl/NAME/…`` (one ``rhtl onboard`` per vehicle).
+
 It runs next to the autopilot (a companion computer, or the ground machine for the SITL):
 MAVLink to the autopilot (``--backend pymavlink``, the default, or ``mavsdk``), motion
 capture from zenoh forwarded as external vision, the vector fields at 50 Hz, the safety
@@ -34,7 +37,8 @@ from onboard.cli_usage import OneLineParser, UsageError, add_identity_options
 from onboard.identity import COMPID_ONBOARD, IdentityError, MavIdentity
 from onboard.server import HOLD_AFTER_S, PLANNER_TIMEOUT_S
 from rhtl.cli_options import add_vehicle_option, add_zenoh_options, positive_seconds
-from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
+from rhtl.fleet import load_vehicle_mission
+from rhtl.mission import Mission, MissionError, require_flight_triggers
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +106,7 @@ def main(argv: Sequence[str]) -> int:
                 f"--planner-timeout-s {args.planner_timeout_s:g}: expected more than the "
                 f"{HOLD_AFTER_S:g} s after which the vehicle holds"
             )
-        mission = load_mission(args.mission)
+        mission = load_vehicle_mission(args.mission, args.vehicle)
         require_flight_triggers(mission)
     except UsageError as exc:
         print(f"rhtl onboard: {exc}", file=sys.stderr)

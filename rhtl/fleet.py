@@ -58,7 +58,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Fleet", "FleetVehicle", "load_fleet", "parse_fleet"]
+__all__ = ["Fleet", "FleetVehicle", "load_fleet", "load_vehicle_mission", "parse_fleet"]
 
 _VEHICLE_KEYS = {"name", "start", "sensing", "altitude_m", "global", "link", "mocap"}
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-")
@@ -113,6 +113,25 @@ def load_fleet(path: str | Path) -> Fleet:
     except (OSError, UnicodeDecodeError) as exc:
         raise MissionError(str(p), "", f"cannot read the file ({exc})") from None
     return parse_fleet(text, source=str(p), default_name=p.stem, base_dir=p.parent)
+
+
+def load_vehicle_mission(path: str | Path, vehicle: str) -> Mission:
+    """The mission one process of one vehicle works on (``rhtl vision``/``rhtl onboard``
+    ``FILE --vehicle NAME``): a single-vehicle file's own mission whatever ``vehicle`` is
+    (the name is only the zenoh key segment), or for a fleet file the mission of the vehicle
+    named ``vehicle`` (its start, window, altitude). Raises :class:`MissionError` naming the
+    vehicles of the fleet if there is none of that name."""
+    fleet = load_fleet(path)
+    if not fleet.is_fleet:
+        return fleet.shared
+    if vehicle not in fleet.names:
+        raise MissionError(
+            fleet.source,
+            "[[vehicles]]",
+            f"--vehicle {vehicle!r} is not a vehicle of this fleet "
+            f"(expected one of: {', '.join(fleet.names)})",
+        )
+    return fleet.vehicle(vehicle).mission
 
 
 def parse_fleet(

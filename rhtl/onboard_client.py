@@ -263,18 +263,28 @@ class OnboardClient:
                 sub.undeclare()
 
 
-def start_onboard_child(sup: Any, argv: list[str], timeout_s: float) -> Callable[[], None]:
+def start_onboard_child(
+    sup: Any, argv: list[str], timeout_s: float, name: str = "onboard"
+) -> Callable[[], None]:
     """Start ``rhtl onboard ARGV`` under the supervisor (:class:`rhtl.processes.ProcessSupervisor`),
     wait for its ready line, and return the ``check_alive`` for :class:`OnboardClient`: it
     raises :class:`rhtl.processes.ChildError` once the child has exited."""
-    from rhtl.processes import ChildError, rhtl_argv
+    from rhtl.processes import rhtl_argv
 
-    child = sup.start("onboard", rhtl_argv("onboard", *argv))
+    child = sup.start(name, rhtl_argv("onboard", *argv))
     child.wait_for_json_event("ready", timeout_s=timeout_s)
+    return child_alive_check(child)
+
+
+def child_alive_check(child: Any) -> Callable[[], None]:
+    """The ``check_alive`` for :class:`OnboardClient` of an ``rhtl onboard`` child
+    (:class:`rhtl.processes.ChildProcess`): it raises :class:`rhtl.processes.ChildError`
+    once the child has exited."""
+    from rhtl.processes import ChildError
 
     def check_alive() -> None:
         status = child.poll()
         if status is not None:
-            raise ChildError(f"rhtl onboard exited with status {status}" + child.stderr_suffix())
+            raise ChildError(f"{child.name} exited with status {status}" + child.stderr_suffix())
 
     return check_alive

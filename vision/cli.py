@@ -27,7 +27,7 @@ from pathlib import Path
 
 from rhtl import keys
 from rhtl.cli_options import add_vehicle_option, add_zenoh_options
-from rhtl.fleet import load_fleet
+from rhtl.fleet import load_vehicle_mission
 from rhtl.messages import CameraIntrinsics
 from rhtl.mission import Mission, MissionError, require_camera
 from vision.errors import VisionError
@@ -58,17 +58,7 @@ def _floats(text: str, n: int, option: str, what: str) -> tuple[float, ...]:
 def _load(path: str, vehicle: str | None = None) -> Mission:
     """The mission, or for a fleet file (``[[vehicles]]``) the mission of ``vehicle``
     (its window, altitude and camera)."""
-    fleet = load_fleet(path)
-    mission = fleet.shared
-    if fleet.is_fleet:
-        if vehicle not in fleet.names:
-            raise MissionError(
-                fleet.source,
-                "[[vehicles]]",
-                f"--vehicle {vehicle!r} is not a vehicle of this fleet "
-                f"(expected one of: {', '.join(fleet.names)})",
-            )
-        mission = fleet.vehicle(vehicle).mission
+    mission = load_vehicle_mission(path, vehicle or "")
     require_camera(mission)  # clashing colours: refuse up front
     return mission
 

@@ -44,9 +44,9 @@ def test_fleet_flies_the_paper_mission_on_the_sitl(tmp_path, n):
         assert (run_dir / v / "decisions.jsonl").stat().st_size > 0
     assert (run_dir / "trajectory.png").stat().st_size > 0
     # one MCAP with every vehicle, and rhtl replay reproduces every decision of each
-    from ground_station.recording import iter_messages
+    from ground_station.recording_reader import raw_messages
 
-    topics = {t for t, _, _, _ in iter_messages(run_dir / "run.mcap")}
+    topics = {m.topic for m in raw_messages(run_dir / "run.mcap")}
     assert {f"rhtl/{v}/mocap/pose" for v in summary["vehicles"]} <= topics
     rep = subprocess.run(
         [sys.executable, "-m", "rhtl.cli", "replay", str(run_dir)],
