@@ -11,6 +11,14 @@ shadow, a grid line) or outside that tolerance. A calibrated table brings measur
 tolerances; a nominal one accepts up to ``max_distance_frac`` of the table's smallest
 colour separation around every colour.
 
+**Occluders**: a sample dimmer than ``free_value_frac`` (0.45) of the frame's lit floor
+(the 90th percentile of the sample values) may not vote ``free``: what is dark and
+achromatic between the camera and the floor (another vehicle of a fleet: carbon frame,
+grey rotor blur, ``sitl.camera``) is not the free floor, and may hide an avoidance colour.
+A cell mostly hidden so reads ``unknown`` (too few votes), never ``free``. Uniformly dim
+light scales the reference with it; a free cell in a deep shadow (below 0.45 of the lit
+floor) reads ``unknown``, the safe side.
+
 A cell's label is the colour with most votes if it holds at least ``min_fraction`` of the
 samples, else ``unknown``. **Safety rule**: ``free`` is never reported when at least
 ``avoid_veto_fraction`` of the samples vote for an avoidance colour; the cell is
@@ -55,6 +63,7 @@ class ClassifierParams:
     min_fraction: float = 0.6
     avoid_veto_fraction: float = 0.1
     dark_value: float = 30.0
+    free_value_frac: float = 0.45
     max_distance_frac: float = 0.5
     free_radius: float = 0.12
     washout_tolerance: float = 0.2
@@ -146,6 +155,10 @@ class CellClassifier:
         ok = (value >= p.dark_value) & (
             np.take_along_axis(score, nearest[..., None], 2)[..., 0] <= 1.0
         )
+        # a dim achromatic sample is not the lit floor: another vehicle's frame or rotors
+        # between the camera and the floor; it may not vote free (it may hide a colour)
+        floor_value = float(np.percentile(value[value >= p.dark_value], 90)) if ok.any() else 0.0
+        ok &= (nearest != self.table.free_index) | (value >= p.free_value_frac * floor_value)
         k = len(self.table.names)
         votes = np.zeros((len(cells), k), dtype=np.int32)
         rows = np.broadcast_to(np.arange(len(cells))[:, None], nearest.shape)

@@ -102,8 +102,8 @@ def test_a_vehicle_below_shows_in_the_camera_as_a_quadrotor_not_a_colour():
         assert np.median(body) < 100  # carbon and grey plastic (edges blend with the floor)
         assert np.median(body.max(axis=1) - body.min(axis=1)) < 12  # grey: no projector hue
         # the vision process does not read it as a request (the cells it hides read
-        # free or unknown: an achromatic body passes the classifier's "free" test, a
-        # known limit of the vision process, see the issue 16 report)
+        # unknown, or free where enough lit floor shows; a hidden unsafe cell never reads
+        # free: tests/fleet/test_fleet_vision_occlusion.py)
         from vision.classifier import CellClassifier
         from vision.color_table import ColorTable
 
