@@ -62,18 +62,22 @@ from ground_station.run_args import RunArgs
 from ground_station.run_stack import (
     LINK_LOST_S,
     VISION_NICE,
+    connect_locator,
     open_ground_session,
     sitl_params,
     sitl_stats,
 )
 from rhtl import keys
+from rhtl.cli_options import Speed
+from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
-from rhtl.fleet import Fleet
+from rhtl.fleet import MOCAP_ON_ZENOH, Fleet
 from rhtl.messages import MocapPose
+from rhtl.mission import MissionError
 from rhtl.onboard_client import OnboardClient, child_alive_check
 from rhtl.pose_stream import PoseStream
-from rhtl.processes import ProcessSupervisor, rhtl_argv
-from sitl.testing import free_tcp_port, free_udp_port
+from rhtl.processes import ProcessSupervisor, free_tcp_port, free_udp_port, rhtl_argv
+from rhtl.zenoh_config import loopback_locator
 
 log = logging.getLogger(__name__)
 
@@ -102,12 +106,19 @@ def _udp_base(n: int) -> int:
 
 
 def run_fleet(args: RunArgs, fleet: Fleet) -> int:
-    if not args.sitl:
+    if args.autopilot is not None:
         print(
-            "rhtl run: a fleet flies on the SITL only for now (--sitl); real vehicles: see README 'A fleet'",
+            f"rhtl run: {fleet.source}: a fleet's autopilots are its vehicles' [[vehicles]] "
+            "link keys, not --autopilot (or fly the bundled SITL: --sitl)",
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
+    if not args.sitl:
+        try:
+            require_real_vehicles(fleet)
+        except MissionError as exc:
+            print(f"rhtl run: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     sys.setswitchinterval(0.0005)
     run_dir = args.record
     sup = ProcessSupervisor(log_dir=run_dir / "logs")
@@ -127,22 +138,54 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     wall0 = time.monotonic()
     clock: Any = None
     try:
-        zport, mport = free_tcp_port(), _udp_base(n)
-        endpoint = f"tcp/127.0.0.1:{zport}"
-        argv = [str(args.mission_path), "--params", str(sitl_params(args.mission_path, run_dir)), "--gcs", "none",
-                "--mavlink", f"udpout:127.0.0.1:{mport}", "--zenoh-listen", endpoint,
-                "--speed", str(args.speed), "--camera-rate", f"{args.camera_rate_hz:g}"]  # fmt: skip
-        if args.seed is not None:
-            argv += ["--seed", str(args.seed)]
-        sitl = sup.start("sitl", rhtl_argv("sitl", *argv))
-        ready = sitl.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
-        own = f"tcp/127.0.0.1:{free_tcp_port()}"
-        session = open_ground_session(
-            listen=[own], connect=[endpoint], speed=args.speed, frame_every=args.frame_every,
-            camera_rate_hz=args.camera_rate_hz,
-        )  # fmt: skip
-        clock, clock_sub = follow_sim_clock(session, args.startup_timeout_s)
-        subscribers.append(clock_sub)
+        links: dict[str, str] = {}
+        onboard_listen: dict[str, str] = {}
+        vision_listen = {v: loopback_locator(free_tcp_port()) for v in names}
+        if args.sitl:
+            zport, mport = free_tcp_port(), _udp_base(n)
+            endpoint = f"tcp/127.0.0.1:{zport}"
+            argv = [str(args.mission_path), "--params", str(sitl_params(args.mission_path, run_dir)),
+                    "--gcs", "none", "--mavlink", f"udpout:127.0.0.1:{mport}",
+                    "--zenoh-listen", endpoint, "--speed", str(args.speed),
+                    "--camera-rate", f"{args.camera_rate_hz:g}"]  # fmt: skip
+            if args.seed is not None:
+                argv += ["--seed", str(args.seed)]
+            sup.start("sitl", rhtl_argv("sitl", *argv)).wait_for_json_event(
+                "ready", timeout_s=args.startup_timeout_s
+            )
+            own = f"tcp/127.0.0.1:{free_tcp_port()}"
+            session = open_ground_session(
+                listen=[own], connect=[endpoint], speed=args.speed, frame_every=args.frame_every,
+                camera_rate_hz=args.camera_rate_hz,
+            )  # fmt: skip
+            clock, clock_sub = follow_sim_clock(session, args.startup_timeout_s)
+            subscribers.append(clock_sub)
+            peers = [endpoint, own]  # what the vision and onboard children connect to
+            links = {v.name: f"udpin://127.0.0.1:{mport + v.index}" for v in fleet.vehicles}
+        else:
+            # real vehicles: this process listens, every child connects to it and to the
+            # --zenoh-connect peers (the vehicles' companion computers and cameras)
+            session = open_ground_session(
+                listen=[args.zenoh_listen], connect=list(args.zenoh_connect), speed=Speed(1.0),
+                frame_every=args.frame_every, camera_rate_hz=args.camera_rate_hz,
+            )  # fmt: skip
+            clock = WallClock()
+            peers = [connect_locator(args.zenoh_listen), *args.zenoh_connect]
+            links = {v.name: str(v.link) for v in fleet.vehicles}
+            if args.onboard == "child":
+                onboard_listen = {v: loopback_locator(free_tcp_port()) for v in names}
+            for v in fleet.vehicles:
+                if v.mocap != MOCAP_ON_ZENOH:
+                    to = [*peers, vision_listen[v.name]]
+                    to += [onboard_listen[v.name]] if v.name in onboard_listen else []
+                    sup.start(
+                        f"mocap-bridge-{v.name}",
+                        rhtl_argv("mocap-bridge", str(v.mocap), "--vehicle", v.name,
+                                  *(a for ep in to for a in ("--zenoh-connect", ep))),
+                    )  # fmt: skip
+        restamp = None if args.sitl else clock
+        for v in fleet.vehicles:
+            observations[v.name] = ObservationBuffer(restamp_clock=restamp)
         for v in fleet.vehicles:
             sup.start(
                 f"vision-{v.name}",
@@ -152,15 +195,14 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                     "--vehicle",
                     v.name,
                     "--zenoh-listen",
-                    f"tcp/127.0.0.1:{free_tcp_port()}",
-                    "--zenoh-connect",
-                    endpoint,
-                    "--zenoh-connect",
-                    own,
+                    vision_listen[v.name],
+                    *(a for ep in peers for a in ("--zenoh-connect", ep)),
                 ),
                 nice=VISION_NICE,
             )
-            poses[v.name] = PoseStream(clock, keep=200_000).subscribe(session, v.name)
+            poses[v.name] = PoseStream(clock, keep=200_000, restamp_clock=restamp).subscribe(
+                session, v.name
+            )
             subscribers.append(
                 session.declare_subscriber(
                     keys.vision_observation(v.name), observations[v.name].on_sample
@@ -176,7 +218,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                 raise RuntimeError(
                     f"{name}: no vision observation within {args.startup_timeout_s:.0f} s"
                 )
-        onboard = start_onboards(args, fleet, sup, mport, [endpoint, own], run_dir)
+        onboard: dict[str, Callable[[], None] | None] = dict.fromkeys(names)
+        if args.onboard == "child":
+            onboard.update(start_onboards(args, fleet, sup, links, peers, onboard_listen, run_dir))
         (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
         params = {"claim_ttl": 10.0, "livelock": 120.0, "aside_for": 5.0}
         planner = FleetPlanner(
@@ -191,7 +235,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         recorder.add_metadata(
             "run",
             {"heuristic": args.heuristic, "speed": str(args.speed), "fleet": "true",
-             "vehicles": ",".join(names), "mode": "sitl", "duration_s": str(args.duration_s),
+             "vehicles": ",".join(names), "mode": "sitl" if args.sitl else "vehicles", "duration_s": str(args.duration_s),
              **{k: str(x) for k, x in params.items()}},
         )  # fmt: skip
         for v in fleet.vehicles:
@@ -228,7 +272,6 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             )  # fmt: skip
             results[v.name] = runner.result
             runners.append(runner)
-        del ready
         errors: list[str] = []
 
         def fly(r: MissionRunner, name: str) -> None:
@@ -266,7 +309,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             with contextlib.suppress(Exception):
                 ps.close()
         if session is not None:
-            stats = sitl_stats(session)
+            stats = sitl_stats(session) if args.sitl else None
             for s in subscribers:
                 with contextlib.suppress(Exception):
                     s.undeclare()
@@ -304,30 +347,54 @@ def start_onboards(
     args: RunArgs,
     fleet: Fleet,
     sup: ProcessSupervisor,
-    mavlink_base: int,
+    links: dict[str, str],
     connect: list[str],
+    listen: dict[str, str],
     run_dir: Any,
 ) -> dict[str, Callable[[], None]]:
-    """One ``rhtl onboard FLEET.toml --vehicle NAME`` child per vehicle (vehicle i's
-    autopilot on ``mavlink_base + i``, its ``DIR/NAME/flight.tlog``), all started before
+    """One ``rhtl onboard FLEET.toml --vehicle NAME`` child per vehicle (its autopilot
+    ``links[NAME]``, its ``DIR/NAME/flight.tlog``, the SITL's clock with ``--sitl``, a zenoh
+    listener ``listen[NAME]`` if given, for its motion-capture bridge), all started before
     any is waited for; returns each vehicle's ``check_alive`` for its
     :class:`~rhtl.onboard_client.OnboardClient`. Link loss as for one vehicle
     (:func:`ground_station.run_stack.onboard_argv`: three missed heartbeats)."""
     children = {}
-    for i, v in enumerate(fleet.vehicles):
+    for v in fleet.vehicles:
         (run_dir / v.name).mkdir(parents=True, exist_ok=True)
-        argv = [str(args.mission_path), "--vehicle", v.name,
-                "--autopilot", f"udpin://127.0.0.1:{mavlink_base + i}",
+        argv = [str(args.mission_path), "--vehicle", v.name, "--autopilot", links[v.name],
                 "--tlog", str(run_dir / v.name / "flight.tlog"),
                 "--link-lost-s", f"{LINK_LOST_S:g}",
-                "--startup-timeout-s", f"{args.startup_timeout_s:g}", "--sim-clock"]  # fmt: skip
+                "--startup-timeout-s", f"{args.startup_timeout_s:g}"]  # fmt: skip
         argv += [a for ep in connect for a in ("--zenoh-connect", ep)]
+        if v.name in listen:
+            argv += ["--zenoh-listen", listen[v.name]]
+        if args.sitl:
+            argv.append("--sim-clock")
+        if args.signing_key:
+            argv += ["--signing-key", args.signing_key]
         if args.setpoint_on_pose:
             argv.append("--setpoint-on-pose")
         children[v.name] = sup.start(f"onboard-{v.name}", rhtl_argv("onboard", *argv))
     for child in children.values():
         child.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
     return {name: child_alive_check(child) for name, child in children.items()}
+
+
+def require_real_vehicles(fleet: Fleet) -> None:
+    """A fleet flown without ``--sitl`` needs each vehicle's autopilot (``link``) and motion
+    capture (``mocap``); raises :class:`MissionError` naming the vehicle and the key."""
+    for v in fleet.vehicles:
+        for key, value, what in (
+            ("link", v.link, 'its autopilot URL, e.g. "udpin://0.0.0.0:14541"'),
+            ("mocap", v.mocap, 'its rigid body, e.g. "natnet://10.0.0.5?rigid_body=2", or "zenoh"'),
+        ):
+            if value is None:
+                raise MissionError(
+                    fleet.source,
+                    f"[[vehicles]] #{v.index + 1} '{v.name}'.{key}",
+                    f"missing: a real fleet (rhtl run without --sitl) needs {what}; "
+                    "or fly the bundled SITL with --sitl",
+                )
 
 
 def claim_message(fd: FleetDecision, t_s: float) -> dict[str, Any]:

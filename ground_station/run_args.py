@@ -175,16 +175,37 @@ class RunArgs:
     setpoint_on_pose: bool = False
 
 
+def _is_fleet_file(path: Path) -> bool:
+    """Whether ``path`` holds ``[[vehicles]]`` (an unreadable or invalid file: no; the
+    mission loader reports it with its line and key)."""
+    from rhtl.fleet import load_fleet
+    from rhtl.mission import MissionError
+
+    try:
+        return load_fleet(path).is_fleet
+    except MissionError:
+        return False
+
+
 def parse_args(argv: list[str]) -> RunArgs:
     """Parse and cross-check the command line; raises :class:`UsageError`."""
     ns = build_parser().parse_args(argv)  # SystemExit(2) with argparse's own message
-    sitl = ns.autopilot is None
+    # a fleet file without --sitl flies the vehicles its [[vehicles]] name (link, mocap)
+    real_fleet = ns.autopilot is None and not ns.sitl and _is_fleet_file(ns.mission)
+    sitl = ns.autopilot is None and not real_fleet
+    if real_fleet and (ns.mocap is not None or ns.camera is not None or ns.gcs is not None):
+        raise UsageError(
+            "--mocap, --camera and --gcs are per vehicle in a fleet file: each vehicle's "
+            "[[vehicles]] link and mocap; its camera publisher runs on board"
+        )
+    if real_fleet and ns.speed != Speed(1.0):
+        raise UsageError("--speed is for the SITL (--sitl); a real fleet flies in real time")
     if sitl and ns.mocap is not None:
         raise UsageError(
             "--mocap is for a real flight (--autopilot URL); the SITL publishes its own motion capture"
         )
     mocap = ns.mocap
-    if not sitl:
+    if not sitl and not real_fleet:
         if mocap is None:
             raise UsageError(
                 "--autopilot needs --mocap URL (natnet://HOST, vicon://HOST?object=NAME, ...; "

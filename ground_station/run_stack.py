@@ -58,7 +58,7 @@ VISION_NICE = 10  # relative to this process
 LINK_LOST_S = 3.0
 
 
-def _connect_locator(listen: str) -> str:
+def connect_locator(listen: str) -> str:
     """Where a local process connects to reach a listen locator (0.0.0.0 -> 127.0.0.1)."""
     proto, _, rest = listen.partition("/")
     host, _, port = rest.rpartition(":")
@@ -173,7 +173,7 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
         onboard_connect = [endpoint, own]
         onboard_listen = None
     else:
-        endpoint = _connect_locator(args.zenoh_listen)
+        endpoint = connect_locator(args.zenoh_listen)
         autopilot_url = str(args.autopilot)
         session = open_ground_session(
             listen=[args.zenoh_listen],

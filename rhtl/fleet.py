@@ -12,7 +12,8 @@ replaced by an array ``[[vehicles]]``::
     altitude_m = 1.2               # optional (1.0)
     global = "[]<> photo"          # optional: this vehicle's own [spec].global
     link = "udpin://0.0.0.0:14541" # optional: its autopilot (real flights)
-    mocap = "natnet://10.0.0.5?rigid_body=2"  # optional: its rigid body (real flights)
+    mocap = "natnet://10.0.0.5?rigid_body=2"  # optional: its rigid body (real flights),
+                                   # or "zenoh": its poses are already published
 
 The grid, static requests, ``[spec]`` (avoid, service, the default ``global``), dynamic
 requests, colours and camera are shared. A single-vehicle file stays valid unchanged and
@@ -60,6 +61,7 @@ else:  # pragma: no cover
 
 __all__ = ["Fleet", "FleetVehicle", "load_fleet", "load_vehicle_mission", "parse_fleet"]
 
+MOCAP_ON_ZENOH = "zenoh"  # a vehicle's poses are already on rhtl/<name>/mocap/pose
 _VEHICLE_KEYS = {"name", "start", "sensing", "altitude_m", "global", "link", "mocap"}
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-")
 
@@ -260,9 +262,12 @@ class _FleetParser(_Parser):
                     f"{path}.mocap", f"expected a motion-capture URL, got {kind(mocap)}"
                 )
             try:
-                parse_mocap_url(mocap, what="mocap")
+                if mocap != MOCAP_ON_ZENOH:
+                    parse_mocap_url(mocap, what="mocap")
             except MocapUrlError as exc:
-                raise self.fail(f"{path}.mocap", str(exc)) from None
+                raise self.fail(
+                    f"{path}.mocap", f"{exc}, or {MOCAP_ON_ZENOH!r} (poses already published)"
+                ) from None
         return _Entry(
             name=name,
             path=path,
@@ -288,7 +293,7 @@ class _FleetParser(_Parser):
                 )
             starts[s] = e.path
             for value, book, key in ((e.link, links, "link"), (e.mocap, bodies, "mocap")):
-                if value is None:
+                if value is None or (key == "mocap" and value == MOCAP_ON_ZENOH):
                     continue
                 norm = value.strip()
                 if norm in book:
