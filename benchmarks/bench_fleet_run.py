@@ -1,5 +1,6 @@
 """CPU each process of ``rhtl run FLEET.toml --sitl --speed 1`` uses: the ground station
-(planners, flight interfaces, runners), the SITL and each vision process, as a share of
+(planners, runners, the onboard clients), the SITL, each vision process and each ``rhtl
+onboard`` process (the flight interfaces, one per vehicle since issue 16 item 4), as a share of
 one core over the flight. Polls /proc (Linux) for the run's process tree every 0.5 s and
 keeps each process's last user + system time. Prints one JSON document.
 
@@ -52,6 +53,12 @@ def _cpu_and_name(pid: int) -> tuple[float, str] | None:
     role = "rhtl run (ground station)"
     if "sitl" in args:
         role = "rhtl sitl"
+    elif "onboard" in args:
+        role = (
+            f"rhtl onboard {args[args.index('--vehicle') + 1]}"
+            if "--vehicle" in args
+            else "rhtl onboard"
+        )
     elif "vision" in args:
         role = (
             f"rhtl vision {args[args.index('--vehicle') + 1]}"
