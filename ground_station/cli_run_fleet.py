@@ -28,8 +28,13 @@ Design decisions and limits:
   (``rhtl/<name>/mocap/pose``) and the fleet journal (every decision with its inputs, every
   reservation move, in the planner's order); ``rhtl replay DIR`` re-runs a fresh fleet
   planner on it (:mod:`ground_station.fleet_replay`).
-* Only ``--sitl``: flying real vehicles needs a mocap bridge per rigid body and an
-  autopilot link per vehicle (the fleet file's ``link`` and ``mocap``), not wired yet.
+* Without ``--sitl``: real vehicles. Each vehicle's ``link`` (its autopilot) and ``mocap``
+  (its rigid body: one ``rhtl mocap-bridge --vehicle NAME`` child each, or ``"zenoh"``)
+  from the file, refused up front naming the vehicle and the key when missing; the wall
+  clock, poses and observations re-stamped on arrival as for one vehicle; this process
+  listens on ``--zenoh-listen`` and every child connects to it and to ``--zenoh-connect``
+  (companion computers, cameras). ``--onboard remote``: no onboard child, each vehicle's
+  ``rhtl onboard FLEET.toml --vehicle NAME`` runs on its companion computer.
 * ``--speed`` must be reachable: each vehicle adds about half a core of SITL and a tenth
   of a core of vision at speed 1 (benchmarks/bench_fleet_run.py).
 * A run is "ok" only if every vehicle's runner ended "ok" and there was no violation:
