@@ -26,7 +26,7 @@ TICK = os.sysconf("SC_CLK_TCK")
 def _children(pid: int) -> list[int]:
     out = []
     for task in Path(f"/proc/{pid}/task").glob("*"):
-        with open(task / "children") as f:
+        with contextlib.suppress(OSError), open(task / "children") as f:  # a thread ended
             out += [int(x) for x in f.read().split()]
     return out
 

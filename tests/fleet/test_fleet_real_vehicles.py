@@ -92,3 +92,51 @@ def test_two_real_vehicles_emulated_by_a_fleet_sitl_started_apart(tmp_path):
     from ground_station.recording_reader import read_recording
 
     assert read_recording(run_dir).metadata["run"]["mode"] == "vehicles"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_onboard_remote_each_vehicles_flight_interface_runs_elsewhere(tmp_path):
+    """``--onboard remote``: each vehicle's ``rhtl onboard FLEET.toml --vehicle NAME`` is
+    started apart (as on its companion computer: wall clock, next to its autopilot, its own
+    zenoh listener), and ``rhtl run`` starts no onboard child; both fly and the onboard
+    processes exit by themselves once their flight is over."""
+    from rhtl.processes import ProcessSupervisor, rhtl_argv
+    from sitl.testing import start_sitl
+
+    with start_sitl(
+        FLEET2, speed=1.0, camera=True, extra_args=["--params", str(LAB_PX4)], timeout_s=60
+    ) as sitl:
+        p = sitl.mavlink_port
+        path = tmp_path / "lab_fleet.toml"
+        path.write_text(
+            _with_vehicle_keys(
+                FLEET2.read_text(),
+                {"alpha": f'link = "udpin://127.0.0.1:{p}"\nmocap = "zenoh"',
+                 "bravo": f'link = "udpin://127.0.0.1:{p + 1}"\nmocap = "zenoh"'},
+            )
+        )  # fmt: skip
+        at = {v: f"tcp/127.0.0.1:{free_tcp_port()}" for v in ("alpha", "bravo")}
+        run_dir = tmp_path / "run"
+        with ProcessSupervisor(tmp_path / "logs") as sup:
+            onboard = {}
+            for i, v in enumerate(("alpha", "bravo")):
+                argv = ["onboard", str(path), "--vehicle", v, "--autopilot",
+                        f"udpin://127.0.0.1:{p + i}", "--zenoh-connect", sitl.zenoh_endpoint,
+                        "--zenoh-listen", at[v]]  # fmt: skip
+                onboard[v] = sup.start(f"onboard-{v}", rhtl_argv(*argv))
+            for child in onboard.values():
+                child.wait_for_json_event("ready", timeout_s=60)
+            r = _rhtl("run", str(path), "--onboard", "remote",
+                      "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}",
+                      "--zenoh-connect", sitl.zenoh_endpoint, "--zenoh-connect", at["alpha"],
+                      "--zenoh-connect", at["bravo"], "--duration-s", "20",
+                      "--record", str(run_dir), "--no-plot", timeout=240)  # fmt: skip
+            for v, child in onboard.items():
+                assert child.proc.wait(30) == 0, (v, child.stderr_tail())
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["violations"] == [], summary
+    assert all(summary["vehicles"][v]["cells_visited"] >= 3 for v in ("alpha", "bravo"))
+    names = sorted(c["name"] for c in json.loads((run_dir / "processes.json").read_text()))
+    assert names == ["vision-alpha", "vision-bravo"]
