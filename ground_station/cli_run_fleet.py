@@ -345,7 +345,10 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             title=f"{fleet.name} ({len(names)} vehicles, {summary['status']})",
         )
     print(json.dumps(summary))
-    return EXIT_OK if summary["status"] == "ok" else (EXIT_FAILED if failure else EXIT_ABORTED)
+    if summary["status"] == "ok":
+        return EXIT_OK
+    # a part failed (a child, a vehicle's onboard process lost): 1, as for one vehicle
+    return EXIT_FAILED if failure or summary["status"] == "failed" else EXIT_ABORTED
 
 
 def start_onboards(

@@ -92,7 +92,7 @@ def test_kill_9_of_one_onboard_child_fails_that_vehicle_only(tmp_path):
             proc.wait()
         if session is not None:
             session.close()
-    assert proc.returncode != 0, err[-2000:]
+    assert proc.returncode == 1, err[-2000:]  # a part failed, as for one vehicle
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] != "ok", summary
     lost = summary["vehicles"][victim.name]
