@@ -2,7 +2,9 @@
 
 One ``rhtl sitl FLEET.toml`` child (one world; vehicle i on MAVLink 14540 + i style ports
 from a free base port, system id i + 1), one ``rhtl vision FLEET.toml --vehicle NAME``
-child per vehicle, and in this process one flight interface and one
+child per vehicle, one ``rhtl onboard FLEET.toml --vehicle NAME`` child per vehicle (its
+own MAVLink endpoint, ``rhtl/NAME/…`` keys, preflight against the lab parameter set), and
+in this process one :class:`~rhtl.onboard_client.OnboardClient` and one
 :class:`~ground_station.mission_runner.MissionRunner` per vehicle (a thread each), all
 deciding through one :class:`~ground_station.planner.fleet_planner.FleetPlanner`
 (:class:`~ground_station.fleet_controller.FleetVehicleController`).
@@ -15,17 +17,24 @@ with ``--plot``, ``DIR/trajectory.png`` (each vehicle in its own colour).
 
 Design decisions and limits:
 
-* The flight interfaces run in this process. Since issue 12 a one-vehicle ``rhtl run``
-  drives an ``rhtl onboard`` child over zenoh instead; the fleet has not switched yet (one
-  ``rhtl onboard FLEET.toml --vehicle NAME`` per vehicle and an ``OnboardClient(vehicle=…)``
-  each, once ``rhtl onboard`` reads a fleet file and its preflight knows the fleet's
-  parameter sets).
+* The planners talk to the flight interfaces only across the process boundary (issue 12's
+  decision/arrival/state messages, one vehicle's keys each). A lost onboard process (it
+  exits, or its state stops) fails that vehicle's runner with the reason (``OnboardLost``);
+  the other vehicles fly on and land, the failed one keeps its reservation on the cell its
+  motion capture shows (nobody flies into it) and its autopilot lands it on offboard loss;
+  the fleet's status is then not "ok". Only the SITL and vision children are fatal to the
+  whole run.
 * ``DIR/run.mcap`` holds the mission, every vehicle's motion capture
   (``rhtl/<name>/mocap/pose``) and the fleet journal (every decision with its inputs, every
   reservation move, in the planner's order); ``rhtl replay DIR`` re-runs a fresh fleet
   planner on it (:mod:`ground_station.fleet_replay`).
-* Only ``--sitl``: flying real vehicles needs a mocap bridge per rigid body and an
-  autopilot link per vehicle (the fleet file's ``link`` and ``mocap``), not wired yet.
+* Without ``--sitl``: real vehicles. Each vehicle's ``link`` (its autopilot) and ``mocap``
+  (its rigid body: one ``rhtl mocap-bridge --vehicle NAME`` child each, or ``"zenoh"``)
+  from the file, refused up front naming the vehicle and the key when missing; the wall
+  clock, poses and observations re-stamped on arrival as for one vehicle; this process
+  listens on ``--zenoh-listen`` and every child connects to it and to ``--zenoh-connect``
+  (companion computers, cameras). ``--onboard remote``: no onboard child, each vehicle's
+  ``rhtl onboard FLEET.toml --vehicle NAME`` runs on its companion computer.
 * ``--speed`` must be reachable: each vehicle adds about half a core of SITL and a tenth
   of a core of vision at speed 1 (benchmarks/bench_fleet_run.py).
 * A run is "ok" only if every vehicle's runner ended "ok" and there was no violation:
@@ -35,7 +44,6 @@ Design decisions and limits:
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import logging
 import math
@@ -54,17 +62,27 @@ from ground_station.recording import (
     MISSION_ATTACHMENT,
     RECORDING_NAME,
     RunRecorder,
-    pose_to_json,
 )
 from ground_station.run_args import RunArgs
-from ground_station.run_stack import LINK_LOST_S, VISION_NICE, open_ground_session, sitl_stats
+from ground_station.run_stack import (
+    LINK_LOST_S,
+    VISION_NICE,
+    connect_locator,
+    open_ground_session,
+    sitl_params,
+    sitl_stats,
+)
 from rhtl import keys
+from rhtl.cli_options import Speed
+from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
-from rhtl.fleet import Fleet
+from rhtl.fleet import MOCAP_ON_ZENOH, Fleet
 from rhtl.messages import MocapPose
+from rhtl.mission import MissionError
+from rhtl.onboard_client import OnboardClient, child_alive_check
 from rhtl.pose_stream import PoseStream
-from rhtl.processes import ProcessSupervisor, rhtl_argv
-from sitl.testing import free_tcp_port, free_udp_port
+from rhtl.processes import ProcessSupervisor, free_tcp_port, free_udp_port, rhtl_argv
+from rhtl.zenoh_config import loopback_locator
 
 log = logging.getLogger(__name__)
 
@@ -93,12 +111,19 @@ def _udp_base(n: int) -> int:
 
 
 def run_fleet(args: RunArgs, fleet: Fleet) -> int:
-    if not args.sitl:
+    if args.autopilot is not None:
         print(
-            "rhtl run: a fleet flies on the SITL only for now (--sitl); real vehicles: see README 'A fleet'",
+            f"rhtl run: {fleet.source}: a fleet's autopilots are its vehicles' [[vehicles]] "
+            "link keys, not --autopilot (or fly the bundled SITL: --sitl)",
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
+    if not args.sitl:
+        try:
+            require_real_vehicles(fleet)
+        except MissionError as exc:
+            print(f"rhtl run: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     sys.setswitchinterval(0.0005)
     run_dir = args.record
     sup = ProcessSupervisor(log_dir=run_dir / "logs")
@@ -110,7 +135,6 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     decisions: dict[str, list[dict[str, Any]]] = {v: [] for v in names}
     fleet_decisions: list[FleetDecision] = []
     flights: list[Any] = []
-    backends: list[Any] = []
     subscribers: list[Any] = []
     session: Any = None
     recorder: RunRecorder | None = None
@@ -119,24 +143,54 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     wall0 = time.monotonic()
     clock: Any = None
     try:
-        from onboard.param_sets import param_file
-
-        zport, mport = free_tcp_port(), _udp_base(n)
-        endpoint = f"tcp/127.0.0.1:{zport}"
-        argv = [str(args.mission_path), "--params", str(param_file("px4")), "--gcs", "none",
-                "--mavlink", f"udpout:127.0.0.1:{mport}", "--zenoh-listen", endpoint,
-                "--speed", str(args.speed), "--camera-rate", f"{args.camera_rate_hz:g}"]  # fmt: skip
-        if args.seed is not None:
-            argv += ["--seed", str(args.seed)]
-        sitl = sup.start("sitl", rhtl_argv("sitl", *argv))
-        ready = sitl.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
-        own = f"tcp/127.0.0.1:{free_tcp_port()}"
-        session = open_ground_session(
-            listen=[own], connect=[endpoint], speed=args.speed, frame_every=args.frame_every,
-            camera_rate_hz=args.camera_rate_hz,
-        )  # fmt: skip
-        clock, clock_sub = follow_sim_clock(session, args.startup_timeout_s)
-        subscribers.append(clock_sub)
+        links: dict[str, str] = {}
+        onboard_listen: dict[str, str] = {}
+        vision_listen = {v: loopback_locator(free_tcp_port()) for v in names}
+        if args.sitl:
+            zport, mport = free_tcp_port(), _udp_base(n)
+            endpoint = f"tcp/127.0.0.1:{zport}"
+            argv = [str(args.mission_path), "--params", str(sitl_params(args.mission_path, run_dir)),
+                    "--gcs", "none", "--mavlink", f"udpout:127.0.0.1:{mport}",
+                    "--zenoh-listen", endpoint, "--speed", str(args.speed),
+                    "--camera-rate", f"{args.camera_rate_hz:g}"]  # fmt: skip
+            if args.seed is not None:
+                argv += ["--seed", str(args.seed)]
+            sup.start("sitl", rhtl_argv("sitl", *argv)).wait_for_json_event(
+                "ready", timeout_s=args.startup_timeout_s
+            )
+            own = f"tcp/127.0.0.1:{free_tcp_port()}"
+            session = open_ground_session(
+                listen=[own], connect=[endpoint], speed=args.speed, frame_every=args.frame_every,
+                camera_rate_hz=args.camera_rate_hz,
+            )  # fmt: skip
+            clock, clock_sub = follow_sim_clock(session, args.startup_timeout_s)
+            subscribers.append(clock_sub)
+            peers = [endpoint, own]  # what the vision and onboard children connect to
+            links = {v.name: f"udpin://127.0.0.1:{mport + v.index}" for v in fleet.vehicles}
+        else:
+            # real vehicles: this process listens, every child connects to it and to the
+            # --zenoh-connect peers (the vehicles' companion computers and cameras)
+            session = open_ground_session(
+                listen=[args.zenoh_listen], connect=list(args.zenoh_connect), speed=Speed(1.0),
+                frame_every=args.frame_every, camera_rate_hz=args.camera_rate_hz,
+            )  # fmt: skip
+            clock = WallClock()
+            peers = [connect_locator(args.zenoh_listen), *args.zenoh_connect]
+            links = {v.name: str(v.link) for v in fleet.vehicles}
+            if args.onboard == "child":
+                onboard_listen = {v: loopback_locator(free_tcp_port()) for v in names}
+            for v in fleet.vehicles:
+                if v.mocap != MOCAP_ON_ZENOH:
+                    to = [*peers, vision_listen[v.name]]
+                    to += [onboard_listen[v.name]] if v.name in onboard_listen else []
+                    sup.start(
+                        f"mocap-bridge-{v.name}",
+                        rhtl_argv("mocap-bridge", str(v.mocap), "--vehicle", v.name,
+                                  *(a for ep in to for a in ("--zenoh-connect", ep))),
+                    )  # fmt: skip
+        restamp = None if args.sitl else clock
+        for v in fleet.vehicles:
+            observations[v.name] = ObservationBuffer(restamp_clock=restamp)
         for v in fleet.vehicles:
             sup.start(
                 f"vision-{v.name}",
@@ -146,15 +200,14 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                     "--vehicle",
                     v.name,
                     "--zenoh-listen",
-                    f"tcp/127.0.0.1:{free_tcp_port()}",
-                    "--zenoh-connect",
-                    endpoint,
-                    "--zenoh-connect",
-                    own,
+                    vision_listen[v.name],
+                    *(a for ep in peers for a in ("--zenoh-connect", ep)),
                 ),
                 nice=VISION_NICE,
             )
-            poses[v.name] = PoseStream(clock, keep=200_000).subscribe(session, v.name)
+            poses[v.name] = PoseStream(clock, keep=200_000, restamp_clock=restamp).subscribe(
+                session, v.name
+            )
             subscribers.append(
                 session.declare_subscriber(
                     keys.vision_observation(v.name), observations[v.name].on_sample
@@ -170,13 +223,10 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                 raise RuntimeError(
                     f"{name}: no vision observation within {args.startup_timeout_s:.0f} s"
                 )
-        from onboard.flight_interface import FlightInterface
-        from onboard.mavlink_backend import MavlinkBackend
-        from onboard.safety import DEFAULT_LIMITS
-
-        limits = dataclasses.replace(
-            DEFAULT_LIMITS, link_lost_s=max(DEFAULT_LIMITS.link_lost_s, LINK_LOST_S)
-        )
+        onboard: dict[str, Callable[[], None] | None] = dict.fromkeys(names)
+        if args.onboard == "child":
+            onboard.update(start_onboards(args, fleet, sup, links, peers, onboard_listen, run_dir))
+        (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
         params = {"claim_ttl": 10.0, "livelock": 120.0, "aside_for": 5.0}
         planner = FleetPlanner(
             fleet,
@@ -190,14 +240,14 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         recorder.add_metadata(
             "run",
             {"heuristic": args.heuristic, "speed": str(args.speed), "fleet": "true",
-             "vehicles": ",".join(names), "mode": "sitl", "duration_s": str(args.duration_s),
+             "vehicles": ",".join(names), "mode": "sitl" if args.sitl else "vehicles", "duration_s": str(args.duration_s),
              **{k: str(x) for k, x in params.items()}},
         )  # fmt: skip
         for v in fleet.vehicles:
             poses[v.name].add_listener(_pose_recorder(recorder, keys.mocap_pose(v.name)))
 
-        # (planner/decision carries FlightCommands to an ``rhtl onboard`` process since issue
-        # 12; the in-process flight interfaces here need none, so only claims go out)
+        # each OnboardClient publishes its vehicle's FlightCommands on rhtl/<v>/planner/decision;
+        # the fleet's claims go out here
         claim_pubs = {v: session.declare_publisher(keys.planner_claim(v)) for v in names}
 
         def publish(fd: FleetDecision) -> None:
@@ -215,20 +265,10 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
 
         lock = threading.Lock()
         runners: list[MissionRunner] = []
-        for i, v in enumerate(fleet.vehicles):
-            (run_dir / v.name).mkdir(parents=True, exist_ok=True)
-            backend = MavlinkBackend(
-                f"udpin://127.0.0.1:{mport + i}",
-                clock,
-                tlog_path=str(run_dir / v.name / "flight.tlog"),
-            )
-            backend.connect()
-            backends.append(backend)
-            flight = FlightInterface(
-                backend, v.mission.grid, v.vehicle.altitude_m, clock, poses[v.name],
-                session=session, limits=limits, vehicle=v.name,
-            )  # fmt: skip
+        for v in fleet.vehicles:
+            flight = OnboardClient(session, clock, vehicle=v.name, check_alive=onboard[v.name])
             flights.append(flight)
+            flight.wait_ready(args.startup_timeout_s)
             ctl = FleetVehicleController(planner, v.name, clock, lock, publish, journal=journal)
             poses[v.name].add_listener(ctl.on_pose)
             runner = MissionRunner(
@@ -237,7 +277,6 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             )  # fmt: skip
             results[v.name] = runner.result
             runners.append(runner)
-        del ready
         errors: list[str] = []
 
         def fly(r: MissionRunner, name: str) -> None:
@@ -256,7 +295,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         while any(t.is_alive() for t in threads):
             for t in threads:
                 t.join(0.5)
-            sup.check_alive()
+            # the SITL and vision are the whole fleet's; a lost onboard fails its vehicle only
+            if any(c.poll() is not None for c in sup.children if not c.name.startswith("onboard-")):
+                sup.check_alive()
         failure = "; ".join(errors)
     except KeyboardInterrupt:
         failure = "interrupted (Ctrl-C or SIGTERM)"
@@ -266,14 +307,14 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         print(f"rhtl run: {failure}", file=sys.stderr)
     finally:
         sim_s = clock.now_s() if clock is not None else 0.0
-        for b in backends:
+        for f in flights:
             with contextlib.suppress(Exception):
-                b.close()
+                f.close()
         for ps in poses.values():
             with contextlib.suppress(Exception):
                 ps.close()
         if session is not None:
-            stats = sitl_stats(session)
+            stats = sitl_stats(session) if args.sitl else None
             for s in subscribers:
                 with contextlib.suppress(Exception):
                     s.undeclare()
@@ -304,7 +345,64 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             title=f"{fleet.name} ({len(names)} vehicles, {summary['status']})",
         )
     print(json.dumps(summary))
-    return EXIT_OK if summary["status"] == "ok" else (EXIT_FAILED if failure else EXIT_ABORTED)
+    if summary["status"] == "ok":
+        return EXIT_OK
+    # a part failed (a child, a vehicle's onboard process lost): 1, as for one vehicle
+    return EXIT_FAILED if failure or summary["status"] == "failed" else EXIT_ABORTED
+
+
+def start_onboards(
+    args: RunArgs,
+    fleet: Fleet,
+    sup: ProcessSupervisor,
+    links: dict[str, str],
+    connect: list[str],
+    listen: dict[str, str],
+    run_dir: Any,
+) -> dict[str, Callable[[], None]]:
+    """One ``rhtl onboard FLEET.toml --vehicle NAME`` child per vehicle (its autopilot
+    ``links[NAME]``, its ``DIR/NAME/flight.tlog``, the SITL's clock with ``--sitl``, a zenoh
+    listener ``listen[NAME]`` if given, for its motion-capture bridge), all started before
+    any is waited for; returns each vehicle's ``check_alive`` for its
+    :class:`~rhtl.onboard_client.OnboardClient`. Link loss as for one vehicle
+    (:func:`ground_station.run_stack.onboard_argv`: three missed heartbeats)."""
+    children = {}
+    for v in fleet.vehicles:
+        (run_dir / v.name).mkdir(parents=True, exist_ok=True)
+        argv = [str(args.mission_path), "--vehicle", v.name, "--autopilot", links[v.name],
+                "--tlog", str(run_dir / v.name / "flight.tlog"),
+                "--link-lost-s", f"{LINK_LOST_S:g}",
+                "--startup-timeout-s", f"{args.startup_timeout_s:g}"]  # fmt: skip
+        argv += [a for ep in connect for a in ("--zenoh-connect", ep)]
+        if v.name in listen:
+            argv += ["--zenoh-listen", listen[v.name]]
+        if args.sitl:
+            argv.append("--sim-clock")
+        if args.signing_key:
+            argv += ["--signing-key", args.signing_key]
+        if args.setpoint_on_pose:
+            argv.append("--setpoint-on-pose")
+        children[v.name] = sup.start(f"onboard-{v.name}", rhtl_argv("onboard", *argv))
+    for child in children.values():
+        child.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
+    return {name: child_alive_check(child) for name, child in children.items()}
+
+
+def require_real_vehicles(fleet: Fleet) -> None:
+    """A fleet flown without ``--sitl`` needs each vehicle's autopilot (``link``) and motion
+    capture (``mocap``); raises :class:`MissionError` naming the vehicle and the key."""
+    for v in fleet.vehicles:
+        for key, value, what in (
+            ("link", v.link, 'its autopilot URL, e.g. "udpin://0.0.0.0:14541"'),
+            ("mocap", v.mocap, 'its rigid body, e.g. "natnet://10.0.0.5?rigid_body=2", or "zenoh"'),
+        ):
+            if value is None:
+                raise MissionError(
+                    fleet.source,
+                    f"[[vehicles]] #{v.index + 1} '{v.name}'.{key}",
+                    f"missing: a real fleet (rhtl run without --sitl) needs {what}; "
+                    "or fly the bundled SITL with --sitl",
+                )
 
 
 def claim_message(fd: FleetDecision, t_s: float) -> dict[str, Any]:
@@ -325,7 +423,9 @@ def claim_message(fd: FleetDecision, t_s: float) -> dict[str, Any]:
 
 def _pose_recorder(recorder: RunRecorder, topic: str) -> Callable[[MocapPose], None]:
     def record(p: MocapPose) -> None:
-        recorder.write_json(topic, pose_to_json(p), schema="foxglove.PoseInFrame", t_s=p.t_s)
+        doc = {"t_s": p.t_s, "pos_enu_m": list(p.pos_enu_m), "seq": p.seq,
+               "quat_enu_flu_wxyz": list(p.quat_enu_flu_wxyz)}  # fmt: skip
+        recorder.write_json(topic, doc, t_s=p.t_s)
 
     return record
 
@@ -387,6 +487,11 @@ def fleet_summary(
         status = "ok"
     else:
         status = next(r.status for r in results.values() if r.status != "ok")
+        failure = "; ".join(
+            f"{v}: {r.status}" + (f" ({r.reason})" if r.reason else "")
+            for v, r in results.items()
+            if r.status != "ok"
+        )
     vehicles = {}
     for v in names:
         res = results[v]

@@ -12,7 +12,8 @@ replaced by an array ``[[vehicles]]``::
     altitude_m = 1.2               # optional (1.0)
     global = "[]<> photo"          # optional: this vehicle's own [spec].global
     link = "udpin://0.0.0.0:14541" # optional: its autopilot (real flights)
-    mocap = "natnet://10.0.0.5?rigid_body=2"  # optional: its rigid body (real flights)
+    mocap = "natnet://10.0.0.5?rigid_body=2"  # optional: its rigid body (real flights),
+                                   # or "zenoh": its poses are already published
 
 The grid, static requests, ``[spec]`` (avoid, service, the default ``global``), dynamic
 requests, colours and camera are shared. A single-vehicle file stays valid unchanged and
@@ -58,8 +59,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Fleet", "FleetVehicle", "load_fleet", "parse_fleet"]
+__all__ = ["Fleet", "FleetVehicle", "load_fleet", "load_vehicle_mission", "parse_fleet"]
 
+MOCAP_ON_ZENOH = "zenoh"  # a vehicle's poses are already on rhtl/<name>/mocap/pose
 _VEHICLE_KEYS = {"name", "start", "sensing", "altitude_m", "global", "link", "mocap"}
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-")
 
@@ -113,6 +115,25 @@ def load_fleet(path: str | Path) -> Fleet:
     except (OSError, UnicodeDecodeError) as exc:
         raise MissionError(str(p), "", f"cannot read the file ({exc})") from None
     return parse_fleet(text, source=str(p), default_name=p.stem, base_dir=p.parent)
+
+
+def load_vehicle_mission(path: str | Path, vehicle: str) -> Mission:
+    """The mission one process of one vehicle works on (``rhtl vision``/``rhtl onboard``
+    ``FILE --vehicle NAME``): a single-vehicle file's own mission whatever ``vehicle`` is
+    (the name is only the zenoh key segment), or for a fleet file the mission of the vehicle
+    named ``vehicle`` (its start, window, altitude). Raises :class:`MissionError` naming the
+    vehicles of the fleet if there is none of that name."""
+    fleet = load_fleet(path)
+    if not fleet.is_fleet:
+        return fleet.shared
+    if vehicle not in fleet.names:
+        raise MissionError(
+            fleet.source,
+            "[[vehicles]]",
+            f"--vehicle {vehicle!r} is not a vehicle of this fleet "
+            f"(expected one of: {', '.join(fleet.names)})",
+        )
+    return fleet.vehicle(vehicle).mission
 
 
 def parse_fleet(
@@ -241,9 +262,12 @@ class _FleetParser(_Parser):
                     f"{path}.mocap", f"expected a motion-capture URL, got {kind(mocap)}"
                 )
             try:
-                parse_mocap_url(mocap, what="mocap")
+                if mocap != MOCAP_ON_ZENOH:
+                    parse_mocap_url(mocap, what="mocap")
             except MocapUrlError as exc:
-                raise self.fail(f"{path}.mocap", str(exc)) from None
+                raise self.fail(
+                    f"{path}.mocap", f"{exc}, or {MOCAP_ON_ZENOH!r} (poses already published)"
+                ) from None
         return _Entry(
             name=name,
             path=path,
@@ -269,7 +293,7 @@ class _FleetParser(_Parser):
                 )
             starts[s] = e.path
             for value, book, key in ((e.link, links, "link"), (e.mocap, bodies, "mocap")):
-                if value is None:
+                if value is None or (key == "mocap" and value == MOCAP_ON_ZENOH):
                     continue
                 norm = value.strip()
                 if norm in book:
