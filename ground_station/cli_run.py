@@ -97,16 +97,16 @@ def main(argv: list[str]) -> int:
     except UsageError as exc:
         print(f"rhtl run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if not args.sitl and args.autopilot:
-        from rhtl.link_policy import unsigned_link_warning
-
-        warning = unsigned_link_warning(args.autopilot, args.signing_key, args.insecure)
-        if warning:
-            print(f"rhtl run: {warning}", file=sys.stderr)
     try:
         fleet = load_fleet(args.mission_path)
         if fleet.is_fleet:
             return _run_fleet(args, fleet)
+        if not args.sitl and args.autopilot:  # a fleet's links: cli_run_fleet, per vehicle
+            from rhtl.link_policy import unsigned_link_warning
+
+            warning = unsigned_link_warning(args.autopilot, args.signing_key, args.insecure)
+            if warning:
+                print(f"rhtl run: {warning}", file=sys.stderr)
         mission = load_mission(args.mission_path)
         require_flight_triggers(mission)
         require_camera(mission)  # the SITL renders and vision classifies: colours must separate

@@ -77,6 +77,7 @@ from rhtl.cli_options import Speed
 from rhtl.clock import WallClock
 from rhtl.clock_source import follow_sim_clock
 from rhtl.fleet import MOCAP_ON_ZENOH, Fleet
+from rhtl.link_policy import UnsignedLinkRefused, unsigned_link_warning
 from rhtl.messages import MocapPose
 from rhtl.mission import MissionError
 from rhtl.onboard_client import OnboardClient, child_alive_check
@@ -124,6 +125,17 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         except MissionError as exc:
             print(f"rhtl run: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
+        for v in fleet.vehicles:  # each autopilot link: signed, loopback or --insecure
+            try:
+                warning = unsigned_link_warning(str(v.link), args.signing_key, args.insecure)
+            except UnsignedLinkRefused as exc:
+                print(
+                    f"rhtl run: {fleet.source}: [[vehicles]] #{v.index + 1} '{v.name}'.link: {exc}",
+                    file=sys.stderr,
+                )
+                return EXIT_BAD_INPUT
+            if warning:
+                print(f"rhtl run: vehicle {v.name}: {warning}", file=sys.stderr)
     sys.setswitchinterval(0.0005)
     run_dir = args.record
     sup = ProcessSupervisor(log_dir=run_dir / "logs")

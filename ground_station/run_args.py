@@ -293,7 +293,8 @@ def parse_args(argv: list[str]) -> RunArgs:
         )
     if ns.frame_every < 0:
         raise UsageError(f"--frame-every {ns.frame_every}: expected an integer >= 0")
-    if not sitl:
+    # a fleet's links are checked per vehicle (cli_run_fleet), which also refuses --autopilot
+    if ns.autopilot is not None and not _is_fleet_file(ns.mission):
         from rhtl.link_policy import UnsignedLinkRefused, unsigned_link_warning
 
         try:

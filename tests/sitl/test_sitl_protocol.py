@@ -250,7 +250,18 @@ def test_mavlink_fault_injection(sitl, client):
         3.0,
         "the SITL to drop its telemetry",
     )
-    last = client.latest["ATTITUDE"].time_boot_ms / 1000.0
+    # the client's reader thread may still be behind on a loaded machine: wait until the
+    # last stamp has stood still for 0.2 s (with telemetry flowing it changes every 20 ms,
+    # so this wait times out and fails if the loss did not take effect)
+    stable_since, last = time.monotonic(), client.latest["ATTITUDE"].time_boot_ms
+    give_up = time.monotonic() + 3.0
+    while time.monotonic() - stable_since < 0.2:
+        assert time.monotonic() < give_up, "telemetry did not stop"
+        time.sleep(0.02)
+        now_ms = client.latest["ATTITUDE"].time_boot_ms
+        if now_ms != last:
+            stable_since, last = time.monotonic(), now_ms
+    last = last / 1000.0
     deadline = time.monotonic() + 1.0 * WALL + 0.5
     while time.monotonic() < deadline:
         assert client.latest["ATTITUDE"].time_boot_ms / 1000.0 == last
