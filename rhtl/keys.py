@@ -68,6 +68,12 @@ def onboard_arrival(vehicle: str = DEFAULT_VEHICLE) -> str:
     return f"rhtl/{_check(vehicle)}/onboard/arrival"
 
 
+def lockstep_ack(vehicle: str = DEFAULT_VEHICLE) -> str:
+    """The flight interface's answer to the SITL's ticks under ``--lockstep``
+    (:class:`rhtl.lockstep.LockstepAck`)."""
+    return f"rhtl/{_check(vehicle)}/onboard/lockstep"
+
+
 def flight_setpoint(vehicle: str = DEFAULT_VEHICLE) -> str:
     """Velocity setpoints sent to the autopilot (JSON), for recording and monitoring."""
     return f"rhtl/{_check(vehicle)}/flight/setpoint"
@@ -114,11 +120,12 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     * ``ground`` (``rhtl run``, ``rhtl fly``): decisions, planner heartbeats and (a fleet)
       claims out; poses, observations, the onboard state, arrivals, setpoints and status,
       frames (recorded), the clock and the floor in.
-    * ``onboard`` (``rhtl onboard``, the flight interface): state, arrivals, setpoints and
-      status out; decisions, planner heartbeats, poses and the clock in.
+    * ``onboard`` (``rhtl onboard``, the flight interface): state, arrivals, setpoints,
+      status and (``--lockstep``) its acks out; decisions, planner heartbeats, poses and the clock in.
     * ``vision``: observations out; poses and frames in.
     * ``mocap`` (the motion-capture bridge) and ``camera``: their one stream out.
-    * ``sitl``: poses, frames, clock and floor out; serves the control queryable.
+    * ``sitl``: poses, frames, clock and floor out; serves the control queryable; under
+      ``--lockstep`` the flight interface's acks and the observations in.
     * ``test``: everything in, and the SITL's control queryable; publishes nothing.
     """
     pose, frame = mocap_pose(vehicle), camera_frame(vehicle)
@@ -128,6 +135,7 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     heartbeat, state, arrival = (
         planner_heartbeat(vehicle), onboard_state(vehicle), onboard_arrival(vehicle)
     )  # fmt: skip
+    lockstep = lockstep_ack(vehicle)
     table = {
         "ground": RoleTraffic(
             publishes=(decision, heartbeat, claim),
@@ -137,14 +145,16 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
             ),
         ),
         "onboard": RoleTraffic(
-            publishes=(setpoint, status, state, arrival),
+            publishes=(setpoint, status, state, arrival, lockstep),
             subscribes=(pose, sim_clock(), decision, heartbeat),
         ),
         "vision": RoleTraffic(publishes=(observation,), subscribes=(pose, frame)),
         "mocap": RoleTraffic(publishes=(pose,)),
         "camera": RoleTraffic(publishes=(frame,)),
         "sitl": RoleTraffic(
-            publishes=(pose, frame, sim_clock(), sim_floor()), serves=(sim_control(),)
+            publishes=(pose, frame, sim_clock(), sim_floor()),
+            subscribes=(lockstep, observation),  # --lockstep: the answers it waits for
+            serves=(sim_control(),),
         ),
     }
     everything = tuple(dict.fromkeys(k for t in table.values() for k in t.publishes))
