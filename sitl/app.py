@@ -25,6 +25,13 @@ Design decisions:
   ``{"op": "truth"}``, ``{"op": "faults", "set": {...}}`` and ``{"op": "stats"}`` (tests).
 * Camera and floor come from :mod:`sitl.camera` and :mod:`sitl.floor`; the camera is
   rendered at ``rate_hz`` of simulated time from the true pose, including tilt.
+* ``lockstep`` (opt-in, one vehicle): after each step the loop waits at a
+  :class:`rhtl.lockstep.StepBarrier` until the flight interface has answered the ticks it
+  had something due at and the vision process has observed the frame of this step (the
+  protocol and why it is deterministic: :mod:`rhtl.lockstep`). Ticks then say ``speed`` 0
+  (no follower extrapolates past a tick) and frames are published with BLOCK (a frame
+  the barrier waits for must not be dropped). A participant silent for
+  ``lockstep_timeout_wall_s`` stops the loop with :class:`rhtl.lockstep.LockstepTimeout`.
 """
 
 from __future__ import annotations
@@ -45,7 +52,8 @@ from pymavlink.dialects.v20 import ardupilotmega, common
 
 from rhtl import keys
 from rhtl.clock import ManualClock
-from rhtl.messages import CameraFrame, ClockTick, MocapPose
+from rhtl.lockstep import LockstepAck, StepBarrier
+from rhtl.messages import CameraFrame, ClockTick, MessageError, MocapPose, Observation
 from rhtl.mission import Mission
 from rhtl.publisher_lock import put_with_source
 from sitl.ardupilot_dialect import ArduPilotDialect
@@ -88,6 +96,9 @@ class SitlOptions:
     duration_s: float | None = None  # stop after this much simulated time
     vehicle_name: str = keys.DEFAULT_VEHICLE  # its zenoh key segment (a fleet: each its own)
     max_lag_wall_s: float = 0.05  # behind schedule by more: slow down instead of catching up
+    lockstep: bool = False  # wait for the flight interface (and vision) every step
+    lockstep_timeout_wall_s: float = 10.0  # a participant silent this long: the run stops
+    lockstep_join_timeout_wall_s: float = 60.0  # ... before it has answered once
 
 
 class Simulation:
@@ -153,7 +164,7 @@ class Simulation:
             )
             self._pub_frame = session.declare_publisher(
                 keys.camera_frame(name),
-                congestion_control=zenoh.CongestionControl.DROP,
+                congestion_control=block if options.lockstep else zenoh.CongestionControl.DROP,
                 express=True,
             )
             if world_publisher:
@@ -189,6 +200,25 @@ class Simulation:
         self.steps = 0
         self._lock = threading.Lock()
         self.pacer: Pacer | None = None
+        self.frame_seq_this_step: int | None = None  # the frame published by the last step
+        self._last_frame_bytes: bytes | None = None
+        self.barrier: StepBarrier | None = None
+        self._lockstep_subs: list[Any] = []
+        if options.lockstep:
+            if session is None:
+                raise ValueError("--lockstep needs zenoh (its participants answer on it)")
+            required = ("onboard", "vision") if options.camera else ("onboard",)
+            self.barrier = StepBarrier(
+                required,
+                timeout_wall_s=options.lockstep_timeout_wall_s,
+                join_timeout_wall_s=options.lockstep_join_timeout_wall_s,
+            )
+            self._lockstep_subs = [
+                session.declare_subscriber(keys.lockstep_ack(options.vehicle_name), self._on_ack),
+                session.declare_subscriber(
+                    keys.vision_observation(options.vehicle_name), self._on_observation
+                ),
+            ]
 
     @property
     def t_s(self) -> float:
@@ -199,8 +229,41 @@ class Simulation:
         if self._pub_mocap is not None:
             put_with_source(self._pub_mocap, pose.to_bytes(), pose.seq)
 
+    # ------------------------------------------------------------------ lockstep
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        assert self.barrier is not None
+        try:
+            self.barrier.onboard_ack(LockstepAck.from_bytes(sample.payload.to_bytes()))
+        except MessageError as exc:
+            log.warning("lockstep: bad ack: %s", exc)
+
+    def _on_observation(self, sample: zenoh.Sample) -> None:
+        assert self.barrier is not None
+        try:
+            obs = Observation.from_bytes(sample.payload.to_bytes())
+        except MessageError as exc:
+            log.warning("lockstep: bad observation: %s", exc)
+            return
+        self.barrier.vision_observed(obs.frame_seq)
+
+    def wait_lockstep(self, stop: threading.Event) -> None:
+        """Under ``lockstep``: wait until this step has been answered (raises
+        :class:`rhtl.lockstep.LockstepTimeout`); otherwise return at once."""
+        if self.barrier is not None:
+            self.barrier.wait(self.t_s, self.frame_seq_this_step, stop, self._republish)
+
+    def _republish(self) -> None:
+        """While waiting: the last pose, frame and tick again, for a process that
+        subscribed after they went out (each dedups by time)."""
+        if self.last_mocap is not None and self._pub_mocap is not None:
+            put_with_source(self._pub_mocap, self.last_mocap.to_bytes(), self.last_mocap.seq)
+        if self._last_frame_bytes is not None and self._pub_frame is not None:
+            self._pub_frame.put(self._last_frame_bytes)
+        self.publish_clock(self.t_s)
+
     def step(self) -> None:
         with self._lock:
+            self.frame_seq_this_step = None
             t = self.step_physics()
             self.step_io(t)
             s = self.vehicle.state
@@ -239,7 +302,8 @@ class Simulation:
 
     def publish_clock(self, t: float) -> None:
         if self._pub_clock is not None:
-            self._pub_clock.put(ClockTick(t_s=t, speed=self.options.speed or 0.0).to_bytes())
+            speed = 0.0 if self.options.lockstep else (self.options.speed or 0.0)
+            self._pub_clock.put(ClockTick(t_s=t, speed=speed).to_bytes())
 
     def service_mavlink(self) -> None:
         """Answer MAVLink that arrived since the last step, at the current simulated time."""
@@ -265,7 +329,11 @@ class Simulation:
         self.frames_rendered += 1
         if self._pub_frame is not None:
             frame = CameraFrame(t_s=t, seq=seq, intrinsics=self.renderer.intrinsics, image_bgr=img)
-            self._pub_frame.put(frame.to_bytes())
+            data = frame.to_bytes()
+            self._pub_frame.put(data)
+            if self.barrier is not None:
+                self._last_frame_bytes = data
+                self.frame_seq_this_step = seq
 
     # ------------------------------------------------------------------ control (tests)
     def truth(self) -> dict[str, Any]:
@@ -333,10 +401,18 @@ class Simulation:
                 "forgiven_wall_s": None
                 if self.pacer is None
                 else round(self.pacer.forgiven_wall_s, 4),
+                "lockstep": None
+                if self.barrier is None
+                else {
+                    "waits": self.barrier.waits,
+                    "wait_wall_s": round(self.barrier.wait_wall_s, 3),
+                },
             }
         raise ValueError(f"unknown op {op!r} (expected truth, faults or stats)")
 
     def close(self) -> None:
+        for sub in self._lockstep_subs:
+            sub.undeclare()
         for link in self.links:
             link.close()
 
@@ -423,6 +499,8 @@ def run(sim: World, stop: threading.Event) -> None:
     duration = sim.options.duration_s
     while not stop.is_set():
         sim.step()
+        if isinstance(sim, Simulation):  # a no-op unless --lockstep (one vehicle only)
+            sim.wait_lockstep(stop)
         if duration is not None and sim.t_s >= duration:
             break
         pacer.wait_for(sim.t_s, stop)

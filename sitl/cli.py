@@ -27,6 +27,7 @@ import time
 
 from rhtl.cli_options import parse_speed
 from rhtl.fleet import load_fleet
+from rhtl.lockstep import LockstepTimeout
 from rhtl.mission import MissionError, require_flight_triggers
 from rhtl.zenoh_config import make_config, open_session
 from sitl.faults import FaultConfig
@@ -113,6 +114,26 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="outdoors: a GNSS fix and a usable compass (default: indoors, no fix)",
     )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="step only when the flight interface (rhtl onboard --lockstep) and, on camera "
+        "ticks, vision have answered: the same outcome at any speed and load",
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="wall seconds a lockstep participant may stay silent before the run stops",
+    )
+    p.add_argument(
+        "--lockstep-join-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="wall seconds to wait at t=0 for the participants' first answer",
+    )
     p.add_argument("--no-camera", action="store_true", help="do not render camera frames")
     p.add_argument("--camera-width", type=int, default=320)
     p.add_argument("--camera-height", type=int, default=240)
@@ -177,6 +198,16 @@ def main(argv: list[str]) -> int:
         if not 100.0 <= args.physics_hz <= 2000.0:
             raise ValueError(f"--physics-hz {args.physics_hz}: expected 100..2000")
         require_flight_triggers(mission)
+        if args.lockstep and fleet.is_fleet:
+            raise ValueError("--lockstep: one vehicle only (a fleet file was given)")
+        if args.lockstep and args.zenoh_listen == "none":
+            raise ValueError("--lockstep needs zenoh: its participants answer on it")
+        for flag, v in (
+            ("--lockstep-timeout", args.lockstep_timeout),
+            ("--lockstep-join-timeout", args.lockstep_join_timeout),
+        ):
+            if not 0.1 <= v <= 3600.0:
+                raise ValueError(f"{flag} {v}: expected 0.1..3600 s")
         if args.signing_key is not None and not args.signing_key:
             raise ValueError(
                 "--signing-key: expected a key (64 hex digits or a passphrase), got an empty string"
@@ -210,6 +241,9 @@ def main(argv: list[str]) -> int:
         faults=faults,
         duration_s=args.duration,
         max_lag_wall_s=args.max_lag_ms / 1e3,
+        lockstep=args.lockstep,
+        lockstep_timeout_wall_s=args.lockstep_timeout,
+        lockstep_join_timeout_wall_s=args.lockstep_join_timeout,
     )
     listen = [] if args.zenoh_listen == "none" else [args.zenoh_listen]
     try:
@@ -250,6 +284,7 @@ def main(argv: list[str]) -> int:
             "zenoh": listen[0] if listen else None,
             "autopilot": args.autopilot,
             "speed": "max" if args.speed is None else args.speed,
+            "lockstep": args.lockstep,
             "camera": not args.no_camera,
             "gps": args.gps,
             "params": [
@@ -276,6 +311,8 @@ def main(argv: list[str]) -> int:
         def loop() -> None:
             try:
                 run(sim, stop)
+            except LockstepTimeout as exc:  # reported below, without a traceback
+                failure.append(exc)
             except Exception as exc:  # reported below: the process must not exit 0 on a crash
                 log.exception("simulation loop failed")
                 failure.append(exc)
@@ -285,6 +322,11 @@ def main(argv: list[str]) -> int:
         while worker.is_alive():
             worker.join(0.2)
         wall = time.monotonic() - wall0
+        if failure and isinstance(failure[0], LockstepTimeout):
+            print(f"rhtl sitl: {failure[0]}", file=sys.stderr)
+            queryable.undeclare()
+            sim.close()
+            return 1
         if failure:
             print(
                 f"rhtl sitl: simulation failed at t={sim.t_s:.3f} s: {failure[0]!r}",
