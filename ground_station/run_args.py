@@ -98,6 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="do not start `rhtl vision`; its observations come from elsewhere on zenoh",
     )
+    ap.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="with --sitl: the SITL steps only when onboard and vision have answered "
+        "(rhtl.lockstep): the same flight on a loaded or idle machine and at any --speed",
+    )
     ap.add_argument("--signing-key", help="MAVLink 2 signing key (hex or passphrase)")
     ap.add_argument(
         "--insecure",
@@ -179,6 +185,7 @@ class RunArgs:
     onboard: str = "child"  # child: start `rhtl onboard` here; remote: one runs elsewhere
     setpoint_on_pose: bool = False
     insecure: bool = False
+    lockstep: bool = False  # --lockstep: the SITL waits for onboard and vision every step
 
 
 def parse_args(argv: list[str]) -> RunArgs:
@@ -211,6 +218,13 @@ def parse_args(argv: list[str]) -> RunArgs:
             raise UsageError(str(exc)) from None
         if ns.speed != Speed(1.0):
             raise UsageError("--speed is for the SITL; a real flight runs in real time")
+    if ns.lockstep and not sitl:
+        raise UsageError("--lockstep is for the bundled SITL (--sitl)")
+    if ns.lockstep and (ns.no_vision_process or ns.setpoint_on_pose or ns.onboard != "child"):
+        raise UsageError(
+            "--lockstep needs the stack's own vision and onboard children "
+            "(not --no-vision-process, --setpoint-on-pose or --onboard remote)"
+        )
     from rhtl.zenoh_config import ZenohEndpointError, make_config
 
     try:  # with --sitl only the syntax: the locators are chosen here (and follow security)
@@ -306,4 +320,5 @@ def parse_args(argv: list[str]) -> RunArgs:
         onboard=ns.onboard,
         setpoint_on_pose=ns.setpoint_on_pose,
         insecure=ns.insecure,
+        lockstep=ns.lockstep,
     )

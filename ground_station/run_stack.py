@@ -153,6 +153,8 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
             argv += ["--seed", str(args.seed)]
         if args.signing_key:
             argv += ["--signing-key", args.signing_key]
+        if args.lockstep:
+            argv.append("--lockstep")
         child = sup.start("sitl", rhtl_argv("sitl", *argv))
         ready = child.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
         log.info("SITL ready: %s", ready)
@@ -259,6 +261,8 @@ def onboard_argv(mission_path: Path, stack: Stack, args: RunArgs, run_dir: Path)
         argv += ["--zenoh-listen", stack.onboard_listen]
     if args.sitl:
         argv.append("--sim-clock")
+    if args.lockstep:
+        argv.append("--lockstep")
     if args.signing_key:
         argv += ["--signing-key", args.signing_key]
     if args.setpoint_on_pose:

@@ -50,6 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
     p.add_argument("--sim-clock", action="store_true", help="follow the SITL's clock on zenoh")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="answer the SITL's ticks (rhtl sitl --lockstep); needs --sim-clock",
+    )
     p.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or a passphrase)")
     p.add_argument("--tlog", metavar="PATH", help="write the MAVLink link to this .tlog")
     add_identity_options(p, compid=COMPID_ONBOARD)
@@ -102,6 +107,10 @@ def main(argv: Sequence[str]) -> int:
                 f"--planner-timeout-s {args.planner_timeout_s:g}: expected more than the "
                 f"{HOLD_AFTER_S:g} s after which the vehicle holds"
             )
+        if args.lockstep and not args.sim_clock:
+            raise UsageError("--lockstep needs --sim-clock (it answers the SITL's clock ticks)")
+        if args.lockstep and args.setpoint_on_pose:
+            raise UsageError("--lockstep: setpoints come from the loop's schedule, not poses")
         mission = load_mission(args.mission)
         require_flight_triggers(mission)
     except UsageError as exc:
@@ -174,6 +183,12 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
             stack.callback(sub.undeclare)
         else:
             clock = WallClock()
+        responder = None
+        if args.lockstep:
+            from onboard.lockstep_responder import LockstepResponder
+
+            responder = LockstepResponder(session, vehicle=args.vehicle)
+            stack.callback(responder.close)
         poses = MocapSubscriber(session, clock, vehicle=args.vehicle)
         stack.callback(poses.close)
         if poses.wait_first(args.startup_timeout_s) is None:
@@ -201,6 +216,8 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
             if args.skip_preflight or args.backend == "mavsdk"
             else preflight_check(backend, mission, args.ceiling_m, identity.sysid)
         )
+        if responder is not None:
+            responder.attach(fi)
         server = OnboardServer(
             fi, session, clock, vehicle=args.vehicle, planner_timeout_s=args.planner_timeout_s,
             preflight=check,

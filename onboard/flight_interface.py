@@ -256,6 +256,10 @@ class FlightInterface:
         self._tick_clock_s = 0.0
         self._tick_wall_s = time.monotonic()
         self._watchdog_thread: threading.Thread | None = None
+        # --lockstep (onboard.lockstep_responder): the clock time of the loop's next
+        # scheduled setpoint (None: no loop), and who is told after each scheduled step
+        self.setpoint_due_s: float | None = None
+        self.on_schedule: Callable[[], None] | None = None
         # one setpoint at a time, from the loop, a new move (decision -> setpoint without
         # waiting for the next tick) or a new pose (setpoint_on_pose)
         self._step_lock = threading.Lock()
@@ -331,6 +335,7 @@ class FlightInterface:
             target=self._loop, name="flight-setpoints", daemon=True
         )
         self._tick_clock_s, self._tick_wall_s = self.clock.now_s(), time.monotonic()
+        self.setpoint_due_s = self._tick_clock_s  # the loop's first step is due now
         self._loop_thread.start()
         self._watchdog_thread = threading.Thread(
             target=self._watchdog, name="flight-watchdog", daemon=True
@@ -539,6 +544,7 @@ class FlightInterface:
                 now = self.clock.now_s()
                 if next_t < now - 2 * self.period_s:  # fell far behind: restart the grid
                     next_t = now
+                self._schedule(next_t)
                 self.clock.sleep_until(next_t)
         except (ClockClosed, ClockStalled) as exc:
             self._abort_and_land(f"clock stopped: {exc}", land=False)
@@ -547,6 +553,14 @@ class FlightInterface:
         except Exception as exc:  # pacing or bookkeeping between steps
             log.exception("setpoint loop failed")
             self._loop_failed("loop_died", f"setpoint loop: {type(exc).__name__}: {exc}")
+        finally:
+            self._schedule(None)
+
+    def _schedule(self, due_s: float | None) -> None:
+        """The loop's next setpoint is due at ``due_s`` (None: the loop has stopped)."""
+        self.setpoint_due_s = due_s
+        if self.on_schedule is not None:
+            self.on_schedule()
 
     def _hold_now(self) -> None:
         """One zero-velocity setpoint: the hold before a landing (best effort)."""

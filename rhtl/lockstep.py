@@ -89,8 +89,11 @@ class LockstepAck:
 class StepBarrier:
     """The SITL's side: the latest answer of each participant, and the wait for a tick.
 
-    ``required``: the participants that must have joined (answered once) before the world
-    moves past t = 0. Thread-safe: answers arrive on zenoh callback threads."""
+    ``required``: who is waited for. The flight interface is waited for from its first
+    answer on (``rhtl run`` starts it only once poses and an observation are in, so the
+    world cannot wait for it at t = 0; nothing before take-off is on its schedule anyway);
+    vision from the first frame on, with ``join_timeout_wall_s`` for its first answer.
+    Thread-safe: answers arrive on zenoh callback threads."""
 
     def __init__(
         self,
@@ -135,8 +138,8 @@ class StepBarrier:
     def _missing(self, t_s: float, frame_seq: int | None) -> tuple[str, ...]:
         out = []
         if "onboard" in self.required:
-            a = self._onboard
-            if a is None or (a.next_due_s <= t_s and a.done_t_s < t_s):
+            a = self._onboard  # not joined yet: nothing of it is due (see the class)
+            if a is not None and a.next_due_s <= t_s and a.done_t_s < t_s:
                 out.append("onboard")
         if "vision" in self.required and frame_seq is not None and self._vision_seq < frame_seq:
             out.append("vision")
@@ -162,7 +165,7 @@ class StepBarrier:
             last_pub = start
             while missing and not stop.is_set():
                 now = self._monotonic()
-                joined = self._onboard is not None or "onboard" not in self.required
+                joined = self._vision_seq >= 0 or "vision" not in self.required
                 limit = self.timeout_wall_s if joined else self.join_timeout_wall_s
                 if now - start > limit:
                     self.wait_wall_s += now - start

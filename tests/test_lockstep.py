@@ -34,7 +34,7 @@ def test_ack_round_trip_and_hostile_bytes() -> None:
 
 def test_onboard_gate_waits_only_when_something_is_due() -> None:
     b = StepBarrier(("onboard",))
-    assert b.missing(0.0, None) == ("onboard",)  # not joined yet
+    assert b.missing(0.0, None) == ()  # not joined yet: not waited for
     b.onboard_ack(LockstepAck(done_t_s=0.0, next_due_s=0.02))
     assert b.missing(0.004, None) == ()  # nothing due before 0.02
     assert b.missing(0.02, None) == ("onboard",)  # the setpoint of 0.02 is due
@@ -63,7 +63,12 @@ def test_vision_gate_on_camera_ticks_only() -> None:
 
 
 def test_timeout_names_who_did_not_answer() -> None:
-    b = StepBarrier(("onboard", "vision"), timeout_wall_s=1.0, monotonic=FakeMonotonic())
+    b = StepBarrier(
+        ("onboard", "vision"),
+        timeout_wall_s=1.0,
+        join_timeout_wall_s=1.0,
+        monotonic=FakeMonotonic(),
+    )
     b.onboard_ack(LockstepAck(0.0, 0.02))
     with pytest.raises(LockstepTimeout) as exc:
         b.wait(0.02, 7, threading.Event())
