@@ -1,0 +1,161 @@
+"""``--lockstep`` end to end (slow): the paper mission flown twice in lockstep, once on a
+quiet machine at ``--speed max`` and once at ``--speed 5`` beside a CPU hog, must agree on
+every field of :func:`ground_station.run_fingerprint.outcome_fingerprint` (status, served,
+visited, deferred, violations, failsafe kinds, and every decision with its sensed window).
+And a participant that stops answering stops the SITL with an error naming it."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from ground_station.run_fingerprint import differences, outcome_fingerprint, timing_fingerprint
+from rhtl import keys
+from rhtl.lockstep import LockstepAck
+from rhtl.processes import free_tcp_port, free_udp_port
+from rhtl.zenoh_config import loopback_locator, open_session
+
+REPO = Path(__file__).resolve().parents[2]
+PAPER = REPO / "missions" / "paper.toml"
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1500)]
+
+
+def _rhtl(*args: str) -> list[str]:
+    return [sys.executable, "-m", "rhtl.cli", *args]
+
+
+def _burn() -> None:  # pragma: no cover - runs in the hog processes
+    x = 0
+    while True:
+        x = (x * 31 + 7) % 1000003
+
+
+@pytest.fixture
+def cpu_hog() -> Iterator[None]:
+    """One busy process per core, for the length of the test."""
+    procs = [multiprocessing.Process(target=_burn, daemon=True) for _ in range(2)]
+    for p in procs:
+        p.start()
+    try:
+        yield
+    finally:
+        for p in procs:
+            p.terminate()
+            p.join(5)
+
+
+def _lockstep_run(run_dir: Path, speed: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        _rhtl(
+            "run",
+            str(PAPER),
+            "--sitl",
+            "--lockstep",
+            "--speed",
+            speed,
+            "--seed",
+            "1",
+            "--record",
+            str(run_dir),
+            "--quiet",
+            "--no-plot",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=700,
+    )
+
+
+@pytest.fixture(scope="module")
+def quiet_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_dir = tmp_path_factory.mktemp("lockstep_quiet")
+    proc = _lockstep_run(run_dir, "max")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return run_dir
+
+
+def test_same_outcome_on_a_loaded_machine_and_at_another_speed(
+    quiet_run: Path, tmp_path: Path, cpu_hog: None
+) -> None:
+    loaded = tmp_path / "loaded"
+    proc = _lockstep_run(loaded, "5")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    a, b = outcome_fingerprint(quiet_run), outcome_fingerprint(loaded)
+    assert a["status"] == "ok" and a["decisions"] > 50
+    timing = (timing_fingerprint(quiet_run), timing_fingerprint(loaded))
+    assert differences(a, b) == [], json.dumps(timing)
+    assert a == b
+
+
+def test_differences_catch_a_planted_change(quiet_run: Path) -> None:
+    """The comparison above can fail: one decision's next cell changed is found."""
+    a = outcome_fingerprint(quiet_run)
+    b = json.loads(json.dumps(a))
+    b["decision_sequence"][10][2] = [0, 0]
+    assert differences(a, b) == ["decision_sequence: first at [10]"]
+
+
+def _sitl(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], str]:
+    zport = free_tcp_port()
+    endpoint = loopback_locator(zport)
+    proc = subprocess.Popen(
+        _rhtl(
+            "sitl",
+            str(PAPER),
+            "--lockstep",
+            "--speed",
+            "max",
+            "--gcs",
+            "none",
+            "--zenoh-listen",
+            endpoint,
+            "--mavlink",
+            f"udpout:127.0.0.1:{free_udp_port()}",
+            *extra,
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    return proc, endpoint
+
+
+def test_vision_that_never_answers_is_named(tmp_path: Path) -> None:
+    proc, _ = _sitl(tmp_path, "--lockstep-join-timeout", "1")
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err[-2000:]
+    assert "lockstep: vision did not answer the tick at t=" in err
+
+
+def test_onboard_that_stops_answering_is_named(tmp_path: Path) -> None:
+    proc, endpoint = _sitl(tmp_path, "--no-camera", "--lockstep-timeout", "1")
+    try:
+        assert proc.stdout is not None
+        ready = json.loads(proc.stdout.readline())
+        assert ready["lockstep"] is True
+        session = open_session(connect=[endpoint])
+        try:
+            pub = session.declare_publisher(keys.lockstep_ack())
+            # answers once ("my next setpoint is due at t = 0.5 s"), then falls silent;
+            # published a few times as the session may still be connecting
+            for _ in range(5):
+                pub.put(LockstepAck(done_t_s=0.0, next_due_s=0.5).to_bytes())
+                time.sleep(0.05)
+            _, err = proc.communicate(timeout=60)
+        finally:
+            session.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err[-2000:]
+    # the SITL ran free until the first answer, then stopped at the first tick past 0.5 s
+    assert "lockstep: onboard did not answer the tick at t=" in err
+    assert "within 1.0 s of wall time" in err
