@@ -51,10 +51,9 @@ class LockstepResponder:
         with self._lock:
             if self._tick_s is None or tick.t_s > self._tick_s:
                 self._tick_s = tick.t_s
-            self._answer()
-        if self._last is not None and tick.t_s == self._last.done_t_s:
-            # the SITL re-sent its tick while waiting (a lost answer): say it again
-            with self._lock:
+                self._answer()
+            elif self._last is not None and tick.t_s == self._last.done_t_s:
+                # the SITL re-sent its tick while waiting (a lost answer): say it again
                 self._pub.put(self._last.to_bytes())
 
     def attach(self, fi: FlightInterface) -> None:

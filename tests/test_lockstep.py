@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import threading
+from types import SimpleNamespace
+from typing import Any
 
 import pytest
 
 from rhtl.lockstep import LockstepAck, LockstepTimeout, StepBarrier, never_s
-from rhtl.messages import MessageError
+from rhtl.messages import ClockTick, MessageError
 
 
 class FakeMonotonic:
@@ -93,3 +95,52 @@ def test_wait_returns_when_the_answer_arrives_and_republishes_meanwhile() -> Non
 def test_unknown_participant_refused() -> None:
     with pytest.raises(ValueError, match="camera"):
         StepBarrier(("camera",))
+
+
+class _FakePub:
+    def __init__(self) -> None:
+        self.sent: list[LockstepAck] = []
+
+    def put(self, data: bytes) -> None:
+        self.sent.append(LockstepAck.from_bytes(data))
+
+    def undeclare(self) -> None:
+        pass
+
+
+class _FakeSession:
+    def __init__(self) -> None:
+        self.pub = _FakePub()
+        self.on_tick: Any = None
+
+    def declare_publisher(self, key: str, **_kw: Any) -> _FakePub:
+        return self.pub
+
+    def declare_subscriber(self, key: str, cb: Any) -> Any:
+        self.on_tick = cb
+        return self.pub
+
+
+class _Sample:
+    def __init__(self, t_s: float) -> None:
+        self.payload = SimpleNamespace(to_bytes=lambda: ClockTick(t_s=t_s, speed=0.0).to_bytes())
+
+
+def test_responder_answers_only_after_the_due_setpoint_is_sent() -> None:
+    from onboard.lockstep_responder import LockstepResponder
+
+    s = _FakeSession()
+    r = LockstepResponder(s)  # type: ignore[arg-type]
+    s.on_tick(_Sample(0.004))
+    assert s.pub.sent == [LockstepAck(0.004, never_s())]  # nothing scheduled yet
+    fi = SimpleNamespace(setpoint_due_s=0.008, on_schedule=None)
+    r.attach(fi)  # type: ignore[arg-type]
+    assert s.pub.sent[-1] == LockstepAck(0.004, 0.008)
+    s.on_tick(_Sample(0.008))  # the setpoint of 0.008 is due: no answer yet
+    assert s.pub.sent[-1] == LockstepAck(0.004, 0.008)
+    fi.setpoint_due_s = 0.028  # the loop sent it and scheduled the next
+    fi.on_schedule()
+    assert s.pub.sent[-1] == LockstepAck(0.008, 0.028)
+    n = len(s.pub.sent)
+    s.on_tick(_Sample(0.012))
+    assert s.pub.sent[-1] == LockstepAck(0.012, 0.028) and len(s.pub.sent) == n + 1
