@@ -105,6 +105,13 @@ def main(argv: list[str]) -> int:
             print(f"rhtl run: {warning}", file=sys.stderr)
     try:
         fleet = load_fleet(args.mission_path)
+        if fleet.is_fleet and args.lockstep:
+            print(
+                f"rhtl run: {args.mission_path}: --lockstep is for one vehicle, "
+                "this is a fleet file",
+                file=sys.stderr,
+            )
+            return EXIT_BAD_INPUT
         if fleet.is_fleet:
             return _run_fleet(args, fleet)
         mission = load_mission(args.mission_path)

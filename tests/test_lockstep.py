@@ -144,3 +144,13 @@ def test_responder_answers_only_after_the_due_setpoint_is_sent() -> None:
     n = len(s.pub.sent)
     s.on_tick(_Sample(0.012))
     assert s.pub.sent[-1] == LockstepAck(0.012, 0.028) and len(s.pub.sent) == n + 1
+
+
+def test_run_refuses_lockstep_where_it_cannot_hold() -> None:
+    from ground_station.run_args import UsageError, parse_args
+
+    with pytest.raises(UsageError, match="--lockstep needs the stack's own vision"):
+        parse_args(["missions/paper.toml", "--lockstep", "--no-vision-process"])
+    with pytest.raises(UsageError, match="--lockstep is for the bundled SITL"):
+        parse_args(["missions/paper.toml", "--lockstep", "--autopilot", "udpin://0.0.0.0:14540",
+                    "--mocap", "zenoh"])  # fmt: skip
