@@ -99,6 +99,13 @@ def main(argv: list[str]) -> int:
         return EXIT_BAD_INPUT
     try:
         fleet = load_fleet(args.mission_path)
+        if fleet.is_fleet and args.lockstep:
+            print(
+                f"rhtl run: {args.mission_path}: --lockstep is for one vehicle, "
+                "this is a fleet file",
+                file=sys.stderr,
+            )
+            return EXIT_BAD_INPUT
         if fleet.is_fleet:
             return _run_fleet(args, fleet)
         if not args.sitl and args.autopilot:  # a fleet's links: cli_run_fleet, per vehicle
