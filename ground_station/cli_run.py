@@ -110,8 +110,10 @@ def main(argv: list[str]) -> int:
             return _run_fleet(args, fleet)
         if not args.sitl and args.autopilot:  # a fleet's links: cli_run_fleet, per vehicle
             from rhtl.link_policy import unsigned_link_warning
+            from rhtl.security.environment import lab_signing_key_hex
 
-            warning = unsigned_link_warning(args.autopilot, args.signing_key, args.insecure)
+            key = args.signing_key or lab_signing_key_hex()
+            warning = unsigned_link_warning(args.autopilot, key, args.insecure)
             if warning:
                 print(f"rhtl run: {warning}", file=sys.stderr)
         mission = load_mission(args.mission_path)

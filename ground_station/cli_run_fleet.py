@@ -83,6 +83,7 @@ from rhtl.mission import MissionError
 from rhtl.onboard_client import OnboardClient, child_alive_check
 from rhtl.pose_stream import PoseStream
 from rhtl.processes import ProcessSupervisor, free_tcp_port, free_udp_port, rhtl_argv
+from rhtl.security.environment import lab_signing_key_hex
 from rhtl.zenoh_config import loopback_locator
 
 log = logging.getLogger(__name__)
@@ -125,9 +126,10 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         except MissionError as exc:
             print(f"rhtl run: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
+        key = args.signing_key or lab_signing_key_hex()
         for v in fleet.vehicles:  # each autopilot link: signed, loopback or --insecure
             try:
-                warning = unsigned_link_warning(str(v.link), args.signing_key, args.insecure)
+                warning = unsigned_link_warning(str(v.link), key, args.insecure)
             except UnsignedLinkRefused as exc:
                 print(
                     f"rhtl run: {fleet.source}: [[vehicles]] #{v.index + 1} '{v.name}'.link: {exc}",

@@ -310,9 +310,12 @@ def parse_args(argv: list[str]) -> RunArgs:
     # a fleet's links are checked per vehicle (cli_run_fleet), which also refuses --autopilot
     if ns.autopilot is not None and not _is_fleet_file(ns.mission):
         from rhtl.link_policy import UnsignedLinkRefused, unsigned_link_warning
+        from rhtl.security.environment import lab_signing_key_hex
 
         try:
-            unsigned_link_warning(ns.autopilot, ns.signing_key, ns.insecure)
+            unsigned_link_warning(
+                ns.autopilot, ns.signing_key or lab_signing_key_hex(), ns.insecure
+            )
         except UnsignedLinkRefused as exc:
             raise UsageError(str(exc)) from None
     record = ns.record or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")

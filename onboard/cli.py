@@ -104,8 +104,18 @@ def main(argv: Sequence[str]) -> int:
         make_config(listen=args.zenoh_listen, connect=args.zenoh_connect)
         if args.signing_key is not None and not args.signing_key.strip():
             raise UsageError("--signing-key: expected a key (64 hex digits or a passphrase)")
+        if args.signing_key is None:  # under --security: the lab's key signs MAVLink
+            from rhtl.security import SecurityError
+            from rhtl.security.environment import lab_signing_key_hex
+
+            try:
+                args.signing_key = lab_signing_key_hex()
+            except SecurityError as exc:
+                raise UsageError(str(exc)) from None
         if args.backend == "mavsdk" and (args.signing_key or args.tlog):
-            raise UsageError("--signing-key and --tlog need the pymavlink backend")
+            raise UsageError(
+                "--signing-key (or the --security lab's key) and --tlog need the pymavlink backend"
+            )
         if args.planner_timeout_s <= HOLD_AFTER_S:
             raise UsageError(
                 f"--planner-timeout-s {args.planner_timeout_s:g}: expected more than the "

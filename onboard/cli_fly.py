@@ -155,8 +155,11 @@ def main(argv: Sequence[str]) -> int:
                     "come over zenoh"
                 )
             from rhtl.link_policy import unsigned_link_warning
+            from rhtl.security.environment import lab_signing_key_hex
 
-            warning = unsigned_link_warning(args.autopilot, args.signing_key, args.insecure)
+            warning = unsigned_link_warning(
+                args.autopilot, args.signing_key or lab_signing_key_hex(), args.insecure
+            )
             if warning:
                 print(f"rhtl fly: {warning}", file=sys.stderr)
         if path[0] != mission.vehicle.start and args.sitl:

@@ -29,6 +29,8 @@ from rhtl.cli_options import parse_speed
 from rhtl.fleet import load_fleet
 from rhtl.lockstep import LockstepTimeout
 from rhtl.mission import MissionError, require_flight_triggers
+from rhtl.security import SecurityError
+from rhtl.security.environment import lab_signing_key_hex
 from rhtl.zenoh_config import make_config, open_session
 from sitl.faults import FaultConfig
 from sitl.mavlink_link import LinkUrlError, UdpUrl, signing_key_bytes
@@ -213,9 +215,11 @@ def main(argv: list[str]) -> int:
                 "--signing-key: expected a key (64 hex digits or a passphrase), got an empty string"
             )
         make_config(listen=[] if args.zenoh_listen == "none" else [args.zenoh_listen])
+        if args.signing_key is None:  # under --security: the lab's key signs the vehicle's side
+            args.signing_key = lab_signing_key_hex()
         param_lines = [line for f in args.params for line in read_param_file(f)]
         param_lines += assignment_lines(args.param)
-    except (MissionError, LinkUrlError, ParamFileError, ValueError) as exc:
+    except (MissionError, LinkUrlError, ParamFileError, ValueError, SecurityError) as exc:
         print(f"rhtl sitl: {exc}", file=sys.stderr)
         return 2
 

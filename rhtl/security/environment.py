@@ -58,6 +58,17 @@ def security_from_environment(
     return _load(lab, role)
 
 
+def lab_signing_key_hex(environ: MutableMapping[str, str] | None = None) -> str | None:
+    """The lab's MAVLink signing key (64 hex digits) from this process's role material, or
+    None when ``RHTL_SECURITY`` is unset or the role holds none (only ground, onboard and
+    sitl do). Under ``--security`` this is what signs and checks MAVLink unless
+    ``--signing-key`` names another key. Raises :class:`SecurityError`."""
+    security = security_from_environment(environ)
+    if security is None or security.files.mavlink_key is None:
+        return None
+    return security.mavlink_signing_key().hex()
+
+
 def adopt_role(role: str, environ: MutableMapping[str, str] | None = None) -> RoleSecurity | None:
     """For the dispatcher of a command with ``role``: when ``RHTL_SECURITY`` is set, record
     the role for this process and check its material (raises :class:`SecurityError`)."""
