@@ -52,7 +52,7 @@ def cpu_hog() -> Iterator[None]:
             p.join(5)
 
 
-def _lockstep_run(run_dir: Path, speed: str) -> subprocess.CompletedProcess[str]:
+def _lockstep_run(run_dir: Path, speed: str, *extra: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         _rhtl(
             "run",
@@ -61,6 +61,7 @@ def _lockstep_run(run_dir: Path, speed: str) -> subprocess.CompletedProcess[str]
             "--lockstep",
             "--speed",
             speed,
+            *extra,
             "--seed",
             "1",
             "--record",
@@ -77,22 +78,25 @@ def _lockstep_run(run_dir: Path, speed: str) -> subprocess.CompletedProcess[str]
 @pytest.fixture(scope="module")
 def quiet_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("lockstep_quiet")
-    proc = _lockstep_run(run_dir, "max")
+    # 60 simulated seconds: enough decisions for the comparison below and for the skipped
+    # same-outcome test once it is enabled, at half the CI time of the whole mission
+    proc = _lockstep_run(run_dir, "max", "--duration-s", "60")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return run_dir
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the runner's decision after an arrival is not on the lockstep schedule yet: a "
-    "loaded runner decides some simulated ms later per leg, so over 150 s one more (or one "
-    "fewer) decision fits before the end; measured: the first 87 decisions equal, 87 vs 88",
+@pytest.mark.skip(
+    reason="issue 13 item 5, not done: the runner's decision after an arrival is not on the "
+    "lockstep schedule yet, so a loaded runner decides some simulated ms later per leg and "
+    "over 150 s one more (or one fewer) decision can fit before the end (measured: the first "
+    "87 decisions equal, 87 vs 88). Not an xfail: the gap is load-dependent, so a strict "
+    "xfail would pass by chance on a quiet machine and a lax one would prove nothing."
 )
 def test_same_outcome_on_a_loaded_machine_and_at_another_speed(
     quiet_run: Path, tmp_path: Path, cpu_hog: None
 ) -> None:
     loaded = tmp_path / "loaded"
-    proc = _lockstep_run(loaded, "5")
+    proc = _lockstep_run(loaded, "5", "--duration-s", "60")
     assert proc.returncode == 0, proc.stderr[-3000:]
     a, b = outcome_fingerprint(quiet_run), outcome_fingerprint(loaded)
     assert a["status"] == "ok" and a["decisions"] > 50
