@@ -138,13 +138,7 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:
         print(f"rhtl run: {mission.source}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    try:
-        args.record.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(
-            f"rhtl run: --record {args.record}: cannot create the directory ({exc})",
-            file=sys.stderr,
-        )
+    if not _record_dir_made(args):
         return EXIT_BAD_INPUT
     if args.live_port is not None:
         from ground_station.replay_live import check_port
@@ -158,6 +152,19 @@ def main(argv: list[str]) -> int:
 
 
 GIL_SWITCH_INTERVAL_S = 0.0005
+
+
+def _record_dir_made(args: RunArgs) -> bool:
+    """Create ``--record`` before anything starts; False (after a one-line error) if it cannot be."""
+    try:
+        args.record.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(
+            f"rhtl run: --record {args.record}: cannot create the directory ({exc})",
+            file=sys.stderr,
+        )
+        return False
+    return True
 
 
 def _run_fleet(args: RunArgs, fleet: Fleet) -> int:
@@ -176,13 +183,7 @@ def _run_fleet(args: RunArgs, fleet: Fleet) -> int:
     except (Unsatisfiable, LtlSyntaxError, NotCoSafeError) as exc:
         print(f"rhtl run: {fleet.source}: a vehicle's global mission: {exc}", file=sys.stderr)
         return EXIT_UNSAT if isinstance(exc, Unsatisfiable) else EXIT_BAD_INPUT
-    try:
-        args.record.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(
-            f"rhtl run: --record {args.record}: cannot create the directory ({exc})",
-            file=sys.stderr,
-        )
+    if not _record_dir_made(args):
         return EXIT_BAD_INPUT
     return run_fleet(args, fleet)
 
