@@ -127,10 +127,7 @@ def main(argv: Sequence[str]) -> int:
             raise UsageError("--lockstep: setpoints come from the loop's schedule, not poses")
         mission = load_vehicle_mission(args.mission, args.vehicle)
         require_flight_triggers(mission)
-    except UsageError as exc:
-        print(f"rhtl onboard: {exc}", file=sys.stderr)
-        return 2
-    except MissionError as exc:
+    except (UsageError, MissionError) as exc:
         print(f"rhtl onboard: {exc}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # --help
