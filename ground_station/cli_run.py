@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from ground_station.cli_replay import planner_fingerprint
+from ground_station.lockstep_planner import PlannerLockstep
 from ground_station.mission_runner import MissionRunner, ObservationBuffer, RunResult
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
@@ -270,6 +271,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 (run_dir / "processes.json").write_text(json.dumps(sup.manifest(), indent=2) + "\n")
                 watch = ChildWatch(sup, lambda why: _land_for(flight, why)).start()
                 recorder.write_json(RUN_TOPIC, {"event": "take_off", "t_s": stack.clock.now_s()})
+                lockstep = _planner_lockstep(args, stack, flight)
                 runner = MissionRunner(
                     mission,
                     controller,
@@ -283,6 +285,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                     land_guard=lambda: finish_landing_on_interrupt(
                         on_abandon=lambda: setattr(result, "end", "landing_abandoned")
                     ),
+                    lockstep=lockstep,
                 )
                 runner.result = result
                 runner.run()
@@ -382,6 +385,17 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
         for line in summary_lines(summary, str(run_dir)):
             progress(line)
     return exit_code
+
+
+def _planner_lockstep(args: RunArgs, stack: Stack, flight: Any) -> PlannerLockstep | None:
+    """``--lockstep``: the planner's answers (before the take-off: the SITL waits for a
+    planner only once it has answered), hooked to the onboard client's command acks."""
+    if not args.lockstep:
+        return None
+    lockstep = PlannerLockstep(stack.session)
+    stack.subscribers.append(lockstep)  # undeclared with the session's other declarations
+    flight.on_command_acked = lockstep.command_acked
+    return lockstep
 
 
 def _raise_priority() -> None:

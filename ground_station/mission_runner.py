@@ -27,6 +27,19 @@ Design decisions:
   observation arrives, then decides again. ``aborted``/``stuck`` or the end of the mission
   time lands the vehicle.
 * :func:`sensed_window` and :func:`select_observation` are pure and shared with replay.
+* **Lockstep** (``lockstep``, a :class:`LockstepAnswers`; ``rhtl run --sitl --lockstep``,
+  protocol in :mod:`rhtl.lockstep`): nothing the loop does may depend on how fast this
+  process runs. So the loop reads observations one by one in order and decides on the
+  *first* one fitting (not the latest), answering every one it passes over; its times are
+  those of the observations and arrivals, never its clock's reading (the SITL holds the
+  world at the frame of a decision, so the two are equal, but a loaded process may read
+  its clock a tick late); a hover waits ``hover_s`` of observation time instead of a clock
+  sleep; and the mission time starts at the first whole second of simulated time at least
+  ``LOCKSTEP_SETTLE_S`` after the take-off's arrival. The take-off itself (arming, climb,
+  hand-over: MAVLink round trips) is not on the lockstep schedule, so it ends a few
+  simulated ms apart on two machines; starting the mission on a whole second puts the
+  camera, floor and setpoint schedules (whole-Hz rates, counted in steps) in the same phase
+  there in every run.
 """
 
 from __future__ import annotations
@@ -34,6 +47,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -51,6 +65,8 @@ from rhtl.mission import Mission
 from rhtl.pose_stream import PoseStream
 
 log = logging.getLogger(__name__)
+
+LOCKSTEP_SETTLE_S = 0.5  # lockstep: hover at least this long after the take-off, then start
 
 
 # ----------------------------------------------------------------------------- pure parts
@@ -118,6 +134,14 @@ class Controller(Protocol):
     def decide(self, cell: Cell, sensed: Mapping[Cell, str]) -> Decision: ...
 
 
+class LockstepAnswers(Protocol):
+    """The planner's side of ``--lockstep`` (:class:`ground_station.lockstep_planner.PlannerLockstep`)."""
+
+    def frame_handled(self, frame_seq: int) -> None: ...
+
+    def finish(self) -> None: ...
+
+
 class ObservationBuffer:
     """The recent vision observations; feed with :meth:`on_observation`.
 
@@ -173,6 +197,24 @@ class ObservationBuffer:
                     return None
                 self._cond.wait(0.05)
 
+    def wait_next(
+        self, cursor: int, clock: Clock, timeout_s: float, stall_wall_s: float = 10.0
+    ) -> tuple[Observation, int] | None:
+        """The observation received after the first ``cursor`` ones, and the cursor past it
+        (in the order received: the vision process's order), waiting up to ``timeout_s`` of
+        mission time and ``stall_wall_s`` of wall time. One that has left the buffer is
+        skipped (counted from the oldest kept)."""
+        deadline = clock.now_s() + timeout_s
+        wall_deadline = time.monotonic() + stall_wall_s
+        with self._cond:
+            while self.count <= cursor:
+                if clock.now_s() >= deadline or time.monotonic() >= wall_deadline:
+                    return None
+                self._cond.wait(0.05)
+            oldest = self.count - len(self._items)
+            i = max(cursor, oldest)
+            return self._items[i - oldest], i + 1
+
     def wait_first(self, timeout_wall_s: float) -> bool:
         with self._cond:
             return self._cond.wait_for(lambda: self.count > 0, timeout_wall_s)
@@ -216,6 +258,7 @@ class MissionRunner:
         on_decision: Callable[[dict[str, Any]], None] | None = None,
         progress: Callable[[str], None] | None = None,
         land_guard: Callable[[], Any] | None = None,
+        lockstep: LockstepAnswers | None = None,
     ) -> None:
         self.mission = mission
         self.controller = controller
@@ -230,7 +273,11 @@ class MissionRunner:
         self.on_decision = on_decision
         self.progress = progress
         self.land_guard = land_guard
+        self.lockstep = lockstep
         self.result = RunResult()
+        self._cursor = 0  # lockstep: observations read so far
+        self._mission_t = 0.0  # lockstep: the latest arrival or observation decided on
+        self._takeoff_arrival_s = 0.0
 
     def _mocap_cell(self, fallback: Cell) -> tuple[Cell, MocapPose | None]:
         pose = self.poses.latest()
@@ -246,12 +293,14 @@ class MissionRunner:
         res = self.result
         try:
             try:
-                self.flight.take_off()
+                self._takeoff_arrival_s = self.flight.take_off().t_s
             except FlightError as exc:  # refused arming, take-off, offboard; onboard lost
                 res.status, res.reason = "failed", f"take-off: {exc}"
                 log.error(res.reason)
                 return res
-            res.t_takeoff_s = self.clock.now_s()
+            res.t_takeoff_s = (
+                self.clock.now_s() if self.lockstep is None else self._takeoff_arrival_s
+            )
             try:
                 self._loop()
             except OnboardLost as exc:  # the planner cannot fly what it decides: stop
@@ -264,7 +313,11 @@ class MissionRunner:
             res.status, res.reason = "interrupted", "interrupted by the user"
             raise
         finally:
-            res.t_end_s = self.clock.now_s()
+            # lockstep: the mission time the loop had reached, not when this thread looked
+            flown = self.lockstep is not None and res.t_takeoff_s is not None
+            res.t_end_s = self._mission_t if flown else self.clock.now_s()
+            if self.lockstep is not None:
+                self.lockstep.finish()  # the world runs on without this loop from here
             self._land()
         return res
 
@@ -278,34 +331,58 @@ class MissionRunner:
             if self.result.status == "ok":
                 self.result.status, self.result.reason = "failed", f"landing failed: {exc}"
 
+    def _observation(self, after_t_s: float, cell: Cell) -> Observation | None:
+        """The observation to decide on at ``cell``: the latest fitting one; under lockstep
+        the first fitting one in the order received, every one passed over answered."""
+        if self.lockstep is None:
+            return self.observations.wait_fitting(
+                after_t_s, cell, self.clock, self.observation_timeout_s
+            )
+        deadline_t_s = after_t_s + self.observation_timeout_s
+        while True:
+            got = self.observations.wait_next(self._cursor, self.clock, self.observation_timeout_s)
+            if got is None:
+                return None
+            obs, self._cursor = got
+            if observation_fits(obs, after_t_s, cell):
+                return obs
+            self.lockstep.frame_handled(obs.frame_seq)
+            if obs.t_s > deadline_t_s:
+                return None
+
     def _loop(self) -> None:
         res = self.result
         assert res.t_takeoff_s is not None
-        t_end = res.t_takeoff_s + self.duration_s
-        arrival_t = self.clock.now_s()
+        hold_until = -math.inf  # lockstep: a hover's end, in observation time
+        if self.lockstep is None:
+            t_end = res.t_takeoff_s + self.duration_s
+            arrival_t = self.clock.now_s()
+        else:
+            arrival_t = self._takeoff_arrival_s
+            hold_until = math.ceil(arrival_t + LOCKSTEP_SETTLE_S)
+            t_end = hold_until + self.duration_s
         cell, pose = self._mocap_cell(self.mission.vehicle.start)
         res.visited.append(Visit(cell, arrival_t))
         used_obs_t = -1.0
         retry_until: float | None = None
         step = 0
-        while self.clock.now_s() < t_end:
-            after = max(arrival_t, used_obs_t + 1e-9)
-            obs = self.observations.wait_fitting(
-                after, cell, self.clock, self.observation_timeout_s
-            )
+        self._mission_t = arrival_t
+        while (self.clock.now_s() if self.lockstep is None else self._mission_t) < t_end:
+            after = max(arrival_t, used_obs_t + 1e-9, hold_until)
+            obs = self._observation(after, cell)
             if obs is None:
                 res.status = "aborted"
                 res.reason = f"no vision observation at cell {list(cell)} within {self.observation_timeout_s} s"
                 log.error(res.reason)
                 return
-            used_obs_t = obs.t_s
+            used_obs_t = self._mission_t = obs.t_s
             sensed = sensed_window(self.mission, cell, obs)
             t0, c0 = time.perf_counter(), time.thread_time()
             decision = self.controller.decide(cell, sensed)
             plan_ms = (time.perf_counter() - t0) * 1e3
             res.planner_ms.append(plan_ms)
             res.planner_cpu_ms.append((time.thread_time() - c0) * 1e3)
-            now = self.clock.now_s()
+            now = self.clock.now_s() if self.lockstep is None else obs.t_s
             doc = {
                 "step": step,
                 "t_s": now,
@@ -333,7 +410,7 @@ class MissionRunner:
                     log.info(
                         "no feasible plan at %s with unknown cells in view; sensing again", cell
                     )
-                    self.flight.hold(self.hover_s)
+                    hold_until = self._hover(now, obs)
                     continue
             retry_until = None
             if doc["status"] != "ok":
@@ -343,7 +420,7 @@ class MissionRunner:
             nxt = doc["next_cell"]
             if nxt is None or tuple(nxt) == cell:
                 # hover (the flight interface holds the cell); decide again on a fresh observation
-                self.flight.hold(self.hover_s)
+                hold_until = self._hover(now, obs)
                 continue
             try:
                 target = doc["target_cell"]
@@ -354,7 +431,7 @@ class MissionRunner:
                 res.status, res.reason = "aborted", f"flight: {exc}"
                 log.error("flight aborted on the way to %s: %s", nxt, exc)
                 return
-            arrival_t = reached.t_s
+            arrival_t = self._mission_t = reached.t_s
             commanded = (nxt[0], nxt[1])
             cell, pose = self._mocap_cell(commanded)
             if cell != commanded:
@@ -364,6 +441,16 @@ class MissionRunner:
                     cell,
                 )
             res.visited.append(Visit(cell, arrival_t))
+
+    def _hover(self, now: float, obs: Observation) -> float:
+        """Hover ``hover_s`` (the vehicle holds its cell on its own); returns the earliest
+        observation time to decide on next. Under lockstep the wait is in observation time:
+        the frame decided on is answered and the loop reads on."""
+        if self.lockstep is None:
+            self.flight.hold(self.hover_s)
+            return -math.inf
+        self.lockstep.frame_handled(obs.frame_seq)
+        return now + self.hover_s
 
     def _report(self, step: int, doc: dict[str, Any], t_rel_s: float) -> None:
         if self.progress is None:

@@ -155,8 +155,8 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
             argv += ["--seed", str(args.seed)]
         if args.signing_key:
             argv += ["--signing-key", args.signing_key]
-        if args.lockstep:
-            argv.append("--lockstep")
+        if args.lockstep:  # the world waits for this stack's onboard child and planner too
+            argv += ["--lockstep", "--lockstep-join"]
         child = sup.start("sitl", rhtl_argv("sitl", *argv))
         ready = child.wait_for_json_event("ready", timeout_s=args.startup_timeout_s)
         log.info("SITL ready: %s", ready)
@@ -236,6 +236,7 @@ def start_stack(args: RunArgs, mission_path: Path, sup: ProcessSupervisor) -> St
                 "--zenoh-listen",
                 vision_listen,
                 *(a for ep in vision_connect for a in ("--zenoh-connect", ep)),
+                *(("--lockstep",) if args.lockstep else ()),
             ),
             nice=VISION_NICE,
         )

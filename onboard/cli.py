@@ -125,6 +125,10 @@ def main(argv: Sequence[str]) -> int:
             raise UsageError("--lockstep needs --sim-clock (it answers the SITL's clock ticks)")
         if args.lockstep and args.setpoint_on_pose:
             raise UsageError("--lockstep: setpoints come from the loop's schedule, not poses")
+        if args.lockstep and args.backend == "mavsdk":
+            raise UsageError(
+                "--lockstep needs --backend pymavlink (it reads the SITL's step markers)"
+            )
         mission = load_vehicle_mission(args.mission, args.vehicle)
         require_flight_triggers(mission)
     except (UsageError, MissionError) as exc:
@@ -176,6 +180,7 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
     from onboard.mocap_forwarder import MocapSubscriber
     from onboard.safety import DEFAULT_LIMITS
     from onboard.server import OnboardServer
+    from rhtl import keys
     from rhtl.clock import WallClock
     from rhtl.clock_source import follow_sim_clock
     from rhtl.processes import terminate_on_sigterm
@@ -185,7 +190,25 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
         session = open_session(listen=args.zenoh_listen, connect=args.zenoh_connect)
         stack.callback(session.close)
         clock: Any
-        if args.sim_clock:
+        responder = None
+        if args.lockstep:  # the steps are the clock (onboard.lockstep_responder)
+            from onboard.lockstep_responder import LockstepResponder
+
+            responder = LockstepResponder(session, vehicle=args.vehicle)
+            stack.callback(responder.close)
+            if not responder.sim_clock.wait_started(args.startup_timeout_s):
+                print(
+                    f"rhtl onboard: no SITL step on {keys.lockstep_step(args.vehicle)} within "
+                    f"{args.startup_timeout_s:.0f} s (is the SITL running with --lockstep?)",
+                    file=sys.stderr,
+                )
+                return 1
+            # this thread's start-up (heartbeat, ...) is a script the world waits for, up to
+            # the server's start; the clock lets it park between its looks at the autopilot
+            clock = responder.clock()
+            responder.actor_pending()
+            responder.actor_claim()
+        elif args.sim_clock:
             try:
                 clock, sub = follow_sim_clock(session, args.startup_timeout_s)
             except TimeoutError as exc:
@@ -194,14 +217,10 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
             stack.callback(sub.undeclare)
         else:
             clock = WallClock()
-        responder = None
-        if args.lockstep:
-            from onboard.lockstep_responder import LockstepResponder
-
-            responder = LockstepResponder(session, vehicle=args.vehicle)
-            stack.callback(responder.close)
         poses = MocapSubscriber(session, clock, vehicle=args.vehicle)
         stack.callback(poses.close)
+        if responder is not None:
+            responder.watch_poses(poses)
         if poses.wait_first(args.startup_timeout_s) is None:
             print(
                 f"rhtl onboard: no motion-capture pose within {args.startup_timeout_s:.0f} s",
@@ -210,6 +229,9 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
             return 1
         backend = make_backend(args, clock, identity)
         stack.callback(backend.close)
+        if responder is not None:
+            responder.marker_s = lambda: backend.port.marker_s
+            backend.port.stamp_on_marker = True
         try:
             backend.connect()
         except Exception as exc:  # BackendError, OSError: one line, exit 1
@@ -227,12 +249,15 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
             if args.skip_preflight or args.backend == "mavsdk"
             else preflight_check(backend, mission, args.ceiling_m, identity.sysid)
         )
-        if responder is not None:
-            responder.attach(fi)
         server = OnboardServer(
             fi, session, clock, vehicle=args.vehicle, planner_timeout_s=args.planner_timeout_s,
-            preflight=check,
-        ).start()  # fmt: skip
+            preflight=check, lockstep=responder,
+        )  # fmt: skip
+        if responder is not None:
+            responder.attach(fi, server.awaiting_seq)
+        server.start()
+        if responder is not None:
+            responder.actor_done()  # start-up over: the vehicle waits for its take-off
         print(json.dumps({"event": "ready", "autopilot": args.autopilot,
                           "identity": str(identity), "vehicle": args.vehicle}), flush=True)  # fmt: skip
         try:

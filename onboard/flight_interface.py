@@ -159,6 +159,7 @@ class _Move:
     rects: tuple[Rect, ...]
     started_s: float
     reached: CellReached | None = None
+    seq: int = 0  # the planner command this move flies (rhtl onboard); 0: none
 
 
 @dataclass
@@ -260,6 +261,10 @@ class FlightInterface:
         # scheduled setpoint (None: no loop), and who is told after each scheduled step
         self.setpoint_due_s: float | None = None
         self.on_schedule: Callable[[], None] | None = None
+        # --lockstep (onboard.lockstep_responder): setpoints due at multiples of the period,
+        # and the landing waits on the clock (the world steps only while its script sleeps)
+        self.lockstep = False
+        self.on_handover: Callable[[], None] | None = None  # take-off: the loop has control
         # one setpoint at a time, from the loop, a new move (decision -> setpoint without
         # waiting for the next tick) or a new pose (setpoint_on_pose)
         self._step_lock = threading.Lock()
@@ -302,7 +307,7 @@ class FlightInterface:
             raise FlightAborted(self._abort)
 
     # ------------------------------------------------------------------ take off
-    def take_off(self, preflight: Callable[[], None] | None = None) -> CellReached:
+    def take_off(self, preflight: Callable[[], None] | None = None, seq: int = 0) -> CellReached:
         """Heartbeat and health, arm, climb, stream setpoints, enter OFFBOARD/GUIDED
         (confirmed from the heartbeat) and settle over the start cell. ``preflight`` runs
         once the autopilot is ready and motion capture is forwarded, before arming; it
@@ -330,7 +335,7 @@ class FlightInterface:
             reason = exc.reason if isinstance(exc, FlightAborted) else str(exc)
             self._fail_before_flight(reason)
             raise FlightAborted(reason) from None
-        self._set_hold(start)
+        self._set_hold(start, seq)
         self._loop_thread = threading.Thread(
             target=self._loop, name="flight-setpoints", daemon=True
         )
@@ -351,6 +356,8 @@ class FlightInterface:
         self._offboard_confirmed = True
         self._planner_t_s = t()
         self.safety.transition(State.FLYING, t(), "offboard control confirmed from the heartbeat")
+        if self.on_handover is not None:
+            self.on_handover()
         return self._wait_move()
 
     def _fail_before_flight(self, reason: str) -> None:
@@ -375,12 +382,12 @@ class FlightInterface:
         self._raise_if_aborted()
 
     # ------------------------------------------------------------------ moves
-    def _set_hold(self, cell: Cell) -> None:
+    def _set_hold(self, cell: Cell, seq: int = 0) -> None:
         r = self._rect(cell)
         with self._cond:
             self._move = _Move(
                 cell, cell, CellTransitionField(r, r, self.field_params), ArrivalDetector(r, self.arrival_params),
-                (r,), self.clock.now_s(),
+                (r,), self.clock.now_s(), seq=seq,
             )  # fmt: skip
 
     def fly_to(
@@ -388,12 +395,14 @@ class FlightInterface:
         cell: Sequence[int],
         target: Sequence[int] | None = None,
         command_mono_s: float | None = None,
+        seq: int = 0,
     ) -> CellReached:
         """Fly to an adjacent cell (or dwell in the current one) and return on arrival. The
         first setpoint towards it is sent at once, not at the next tick; ``command_mono_s``
         (the ``time.monotonic()`` the command was sent) times that decision → setpoint;
-        ``target`` (where the planner is heading) is for the record only."""
-        self.start_move(cell, target, command_mono_s)
+        ``target`` (where the planner is heading) is for the record only; ``seq``: the
+        planner command (:attr:`awaiting_seq` names it once the move has arrived)."""
+        self.start_move(cell, target, command_mono_s, seq)
         return self.wait_arrival()
 
     def start_move(
@@ -401,6 +410,7 @@ class FlightInterface:
         cell: Sequence[int],
         target: Sequence[int] | None = None,
         command_mono_s: float | None = None,
+        seq: int = 0,
     ) -> None:
         """The first half of :meth:`fly_to`: check the cell, set the move and send its first
         setpoint, without waiting (``rhtl onboard`` calls it from the command's callback)."""
@@ -424,10 +434,22 @@ class FlightInterface:
             self._move = _Move(
                 cur, target, CellTransitionField(cr, tr, self.field_params),
                 ArrivalDetector(tr, self.arrival_params), (cr, tr) if cr != tr else (tr,), now,
+                seq=seq,
             )  # fmt: skip
         self._step_now()
         if command_mono_s is not None:
             self._rec.decision_ms.append((time.monotonic() - command_mono_s) * 1000.0)
+
+    @property
+    def awaiting_seq(self) -> int:
+        """The planner command whose move has arrived while the vehicle flies and no newer
+        move has started (it holds the cell and waits for a decision); otherwise (a move
+        under way, the take-off, a landing: -1). ``--lockstep`` stops the world on it."""
+        with self._cond:
+            move = self._move
+        if move is None or move.reached is None:
+            return -1
+        return move.seq if self.safety.state in (State.FLYING, State.HOLDING) else -1
 
     def wait_arrival(self) -> CellReached:
         """The second half of :meth:`fly_to`: wait for the move under way to arrive."""
@@ -455,7 +477,7 @@ class FlightInterface:
             move.target = here
             self._move = _Move(
                 here, here, CellTransitionField(r, r, self.field_params), None, (r,), now,
-                reached=reached,
+                reached=reached, seq=move.seq,
             )  # fmt: skip
             self._cond.notify_all()
         self.safety.record_failsafe(now, "planner_silent", f"{reason}; holding in {list(here)}")
@@ -519,8 +541,20 @@ class FlightInterface:
         self._raise_if_aborted()
 
     # ------------------------------------------------------------------ control loop
+    def _next_slot(self, now_s: float, prev: tuple[float, int] | None) -> tuple[float, int]:
+        """When the loop's next setpoint is due, and its slot number. Free-running: one
+        period after the last due time (the first: after ``now_s``). ``lockstep``
+        (``--lockstep``): slot ``k`` is due at ``k`` periods (less a microsecond, so the
+        tick at that multiple counts as reached whatever the rounding of either side), the
+        first one after ``now_s``, then every next ``k``: setpoints fall on the same ticks
+        however late the loop started."""
+        if not self.lockstep:
+            return (now_s if prev is None else prev[0]) + self.period_s, 0
+        k = math.floor(now_s / self.period_s + 1e-9) + 1 if prev is None else prev[1] + 1
+        return k * self.period_s - 1e-6, k
+
     def _loop(self) -> None:
-        next_t = self.clock.now_s()
+        slot: tuple[float, int] | None = None
         try:
             while not self._stop_loop.is_set():
                 self._tick_clock_s, self._tick_wall_s = self.clock.now_s(), time.monotonic()
@@ -540,10 +574,11 @@ class FlightInterface:
                     log.exception("setpoint step failed")
                     self._loop_failed("loop_died", f"setpoint loop: {type(exc).__name__}: {exc}")
                     return
-                next_t += self.period_s
                 now = self.clock.now_s()
-                if next_t < now - 2 * self.period_s:  # fell far behind: restart the grid
-                    next_t = now
+                slot = self._next_slot(now, slot)
+                if slot[0] < now - 2 * self.period_s:  # fell far behind: restart the grid
+                    slot = self._next_slot(now - self.period_s, None)
+                next_t = slot[0]
                 self._schedule(next_t)
                 self.clock.sleep_until(next_t)
         except (ClockClosed, ClockStalled) as exc:
@@ -753,7 +788,7 @@ class FlightInterface:
                     move.reached = CellReached(move.target, t)
                     self._move = _Move(
                         move.target, move.target, CellTransitionField(move.rects[-1], move.rects[-1], self.field_params),
-                        None, (move.rects[-1],), t, reached=move.reached,
+                        None, (move.rects[-1],), t, reached=move.reached, seq=move.seq,
                     )  # fmt: skip
                     self._cond.notify_all()
         vel_ned = enu_to_ned(vel_enu.tolist())
@@ -873,10 +908,18 @@ class FlightInterface:
                 self._abort = "landing on request"
                 self._cond.notify_all()
         self._stop_loop.set()
-        if self._loop_thread is not None:
-            self._loop_thread.join(timeout=5.0)
-        if self._landing_thread is not None:
-            self._landing_thread.join()
+        if self.lockstep:
+            # the loop sleeps until a tick that comes only once this script sleeps: make sure
+            # no setpoint is being sent (none follows, _stop_loop is set) and wait on the clock
+            with self._step_lock:
+                pass
+            while self._landing_thread is not None and self._landing_thread.is_alive():
+                self.clock.sleep(0.02)
+        else:
+            if self._loop_thread is not None:
+                self._loop_thread.join(timeout=5.0)
+            if self._landing_thread is not None:
+                self._landing_thread.join()
         state = self.safety.state
         if state == State.EMERGENCY and self._fell():
             t = self.clock.now_s()

@@ -119,6 +119,11 @@ class MavlinkPort:
         self._params: dict[str, tuple[float, int]] = {}
         self.texts: collections.deque[str] = collections.deque(maxlen=16)
         self.rx_count = 0
+        # --lockstep (onboard.lockstep_responder): the SITL ends each step's MAVLink with a
+        # SYSTEM_TIME of the step's time; its latest value, and whether frames are stamped
+        # with it rather than with the clock
+        self.marker_s: float | None = None
+        self.stamp_on_marker = False
         self.tx_count = 0
         self.unsigned_heartbeats_ignored = 0
         self.foreign_acks_ignored = 0
@@ -300,8 +305,14 @@ class MavlinkPort:
                 self._stop.wait(0.2)
 
     def _handle(self, msg: Any) -> None:
-        t = self.clock.now_s()
         kind = msg.get_type()
+        # --lockstep: stamped with the SITL's step marker (the tick before the message was
+        # sent), not with when this thread got to it
+        t = (
+            self.marker_s
+            if self.stamp_on_marker and self.marker_s is not None
+            else self.clock.now_s()
+        )
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         with self.cond:
             if kind == "HEARTBEAT":
@@ -323,6 +334,8 @@ class MavlinkPort:
             elif self._hb is None or src[0] != self.target[0]:
                 self.foreign_frames_ignored += 1
                 return  # another system's telemetry (e.g. a second vehicle on the link)
+            elif kind == "SYSTEM_TIME":
+                self.marker_s = msg.time_boot_ms / 1000.0
             elif kind == "TIMESYNC":
                 sent = self._timesync_sent.pop(int(msg.ts1), None)
                 if msg.tc1 != 0 and sent is not None:

@@ -37,7 +37,7 @@ import queue
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from onboard.flight_interface import FlightInterface
 from onboard.safety import AIRBORNE, State
@@ -52,6 +52,18 @@ log = logging.getLogger(__name__)
 STATE_HZ = 10.0
 HOLD_AFTER_S = 2.0
 PLANNER_TIMEOUT_S = 8.0
+
+
+class LockstepHooks(Protocol):
+    """What the server tells ``--lockstep`` (:class:`onboard.lockstep_responder.LockstepResponder`)."""
+
+    def actor_pending(self) -> None: ...
+
+    def actor_claim(self) -> None: ...
+
+    def actor_done(self) -> None: ...
+
+    def poke(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -73,6 +85,7 @@ class OnboardServer:
         planner_timeout_s: float = PLANNER_TIMEOUT_S,
         hold_after_s: float = HOLD_AFTER_S,
         preflight: Any = None,
+        lockstep: LockstepHooks | None = None,
     ) -> None:
         if not 0 < hold_after_s < planner_timeout_s:
             raise ValueError(
@@ -85,6 +98,9 @@ class OnboardServer:
         self.planner_timeout_s = planner_timeout_s
         self.hold_after_s = hold_after_s
         self.preflight = preflight
+        self.lockstep = lockstep
+        if lockstep is not None:  # the take-off script ends where the setpoint loop takes over
+            fi.on_handover = lockstep.actor_done
         self.planner_id: str | None = None
         self.acked_seq = 0
         self.done_seq = 0
@@ -150,6 +166,8 @@ class OnboardServer:
             if cmd.seq <= self.acked_seq:
                 return  # a resend (or stale): already taken
             self.acked_seq = cmd.seq
+        if cmd.kind == "take_off" and self.lockstep is not None:
+            self.lockstep.actor_pending()  # the world waits for the take-off script
         if cmd.kind == "land":
             self._land(f"planner command {cmd.seq}")
         elif cmd.kind == "move" and self._idle.is_set() and self.aborted is None:
@@ -158,6 +176,8 @@ class OnboardServer:
             self._queue.put(self._started(cmd))
         else:
             self._queue.put(cmd)
+        if self.lockstep is not None:
+            self.lockstep.poke()  # its answer already says the command is taken
         self._publish_state()  # acknowledge at once
 
     # ------------------------------------------------------------------ work
@@ -182,7 +202,9 @@ class OnboardServer:
         """Start ``cmd``'s move here; the worker then only waits for the arrival."""
         assert cmd.next_cell is not None
         try:
-            self.fi.start_move(cmd.next_cell, cmd.target_cell, command_mono_s=cmd.sent_mono_s)
+            self.fi.start_move(
+                cmd.next_cell, cmd.target_cell, command_mono_s=cmd.sent_mono_s, seq=cmd.seq
+            )
             return _Started(cmd, None)
         except (FlightAborted, ValueError) as exc:
             return _Started(cmd, exc)
@@ -203,10 +225,12 @@ class OnboardServer:
                         raise item.error
                     reached = self.fi.wait_arrival()
                 elif cmd.kind == "take_off":
-                    reached = self.fi.take_off(self.preflight)
+                    reached = self._take_off(cmd.seq)
                 else:
                     assert cmd.next_cell is not None
-                    reached = self.fi.fly_to(cmd.next_cell, command_mono_s=cmd.sent_mono_s)
+                    reached = self.fi.fly_to(
+                        cmd.next_cell, command_mono_s=cmd.sent_mono_s, seq=cmd.seq
+                    )
             except FlightAborted as exc:
                 self.aborted = exc.reason
                 self._publish_state()
@@ -218,13 +242,45 @@ class OnboardServer:
             self._pub_arrival.put(Arrival(cmd.seq, reached.cell, reached.t_s).to_bytes())
             self._publish_state()
 
+    def _take_off(self, seq: int) -> Any:
+        if self.lockstep is None:
+            return self.fi.take_off(self.preflight, seq=seq)
+        self.lockstep.actor_claim()
+        try:
+            return self.fi.take_off(self.preflight, seq=seq)
+        finally:
+            self.lockstep.actor_done()
+
+    def awaiting_seq(self) -> int:
+        """``--lockstep``: the vehicle waits for a planner command newer than this one (0:
+        the take-off; the command whose move has arrived); -1: for none."""
+        if self.aborted is not None or self._landing is not None:
+            return -1
+        if self.acked_seq == 0:
+            return 0
+        return self.fi.awaiting_seq
+
     def _land(self, reason: str) -> None:
         with self._lock:
             if self._landing is not None:
                 return
             log.warning("landing: %s", reason)
-            self._landing = threading.Thread(target=self.fi.land, name="onboard-land", daemon=True)
+            if self.lockstep is not None:
+                self.lockstep.actor_pending()  # the landing script, like the take-off's
+            self._landing = threading.Thread(
+                target=self._land_script, name="onboard-land", daemon=True
+            )
             self._landing.start()
+
+    def _land_script(self) -> None:
+        if self.lockstep is None:
+            self.fi.land()
+            return
+        self.lockstep.actor_claim()
+        try:
+            self.fi.land()
+        finally:
+            self.lockstep.actor_done()
 
     # ------------------------------------------------------------------ state and watchdog
     def _publish(self) -> None:

@@ -74,6 +74,17 @@ def lockstep_ack(vehicle: str = DEFAULT_VEHICLE) -> str:
     return f"rhtl/{_check(vehicle)}/onboard/lockstep"
 
 
+def lockstep_step(vehicle: str = DEFAULT_VEHICLE) -> str:
+    """The SITL's steps under ``--lockstep`` (:class:`rhtl.lockstep.StepTick`)."""
+    return f"rhtl/{_check(vehicle)}/sim/lockstep"
+
+
+def lockstep_planner(vehicle: str = DEFAULT_VEHICLE) -> str:
+    """The planner's answer to the SITL's frames under ``--lockstep``
+    (:class:`rhtl.lockstep.PlannerAck`)."""
+    return f"rhtl/{_check(vehicle)}/planner/lockstep"
+
+
 def flight_setpoint(vehicle: str = DEFAULT_VEHICLE) -> str:
     """Velocity setpoints sent to the autopilot (JSON), for recording and monitoring."""
     return f"rhtl/{_check(vehicle)}/flight/setpoint"
@@ -117,15 +128,15 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     """Each role's traffic, read from the code that declares the publishers, subscribers and
     queryables (``docs/architecture.md`` lists the call sites):
 
-    * ``ground`` (``rhtl run``, ``rhtl fly``): decisions, planner heartbeats and (a fleet)
-      claims out; poses, observations, the onboard state, arrivals, setpoints and status,
+    * ``ground`` (``rhtl run``, ``rhtl fly``): decisions, planner heartbeats, (a fleet)
+      claims and (``--lockstep``) its acks out; poses, observations, the onboard state, arrivals, setpoints and status,
       frames (recorded), the clock and the floor in.
     * ``onboard`` (``rhtl onboard``, the flight interface): state, arrivals, setpoints,
       status and (``--lockstep``) its acks out; decisions, planner heartbeats, poses and the clock in.
     * ``vision``: observations out; poses and frames in.
     * ``mocap`` (the motion-capture bridge) and ``camera``: their one stream out.
     * ``sitl``: poses, frames, clock and floor out; serves the control queryable; under
-      ``--lockstep`` the flight interface's acks and the observations in.
+      ``--lockstep`` the flight interface's and the planner's acks and the observations in.
     * ``test``: everything in, and the SITL's control queryable; publishes nothing.
     """
     pose, frame = mocap_pose(vehicle), camera_frame(vehicle)
@@ -135,10 +146,11 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
     heartbeat, state, arrival = (
         planner_heartbeat(vehicle), onboard_state(vehicle), onboard_arrival(vehicle)
     )  # fmt: skip
-    lockstep = lockstep_ack(vehicle)
+    lockstep, planner_lockstep = lockstep_ack(vehicle), lockstep_planner(vehicle)
+    step = lockstep_step(vehicle)
     table = {
         "ground": RoleTraffic(
-            publishes=(decision, heartbeat, claim),
+            publishes=(decision, heartbeat, claim, planner_lockstep),
             subscribes=(
                 *(pose, observation, setpoint, status, state, arrival, frame),
                 *(sim_clock(), sim_floor()),
@@ -146,14 +158,14 @@ def role_traffic(vehicle: str = DEFAULT_VEHICLE) -> dict[str, RoleTraffic]:
         ),
         "onboard": RoleTraffic(
             publishes=(setpoint, status, state, arrival, lockstep),
-            subscribes=(pose, sim_clock(), decision, heartbeat),
+            subscribes=(pose, sim_clock(), decision, heartbeat, step),
         ),
-        "vision": RoleTraffic(publishes=(observation,), subscribes=(pose, frame)),
+        "vision": RoleTraffic(publishes=(observation,), subscribes=(pose, frame, step)),
         "mocap": RoleTraffic(publishes=(pose,)),
         "camera": RoleTraffic(publishes=(frame,)),
         "sitl": RoleTraffic(
-            publishes=(pose, frame, sim_clock(), sim_floor()),
-            subscribes=(lockstep, observation),  # --lockstep: the answers it waits for
+            publishes=(pose, frame, sim_clock(), sim_floor(), step),
+            subscribes=(lockstep, planner_lockstep, observation),  # --lockstep: the answers
             serves=(sim_control(),),
         ),
     }

@@ -2,33 +2,55 @@
 
 Protocol (one simulated world, opt-in; without ``--lockstep`` nothing here runs):
 
-* The SITL steps its physics, publishes that step's mocap pose, camera frame and clock tick
-  (:class:`rhtl.messages.ClockTick`, with ``speed`` 0 so no follower extrapolates past a
-  tick), and then *waits* before the next step until every gate due at this tick is open:
+* The SITL steps its physics, sends that step's MAVLink (ending with a ``SYSTEM_TIME``
+  marker stamped with the step's time), publishes that step's mocap pose, camera frame and
+  clock tick (:class:`rhtl.messages.ClockTick`, with ``speed`` 0 so no follower
+  extrapolates past a tick) and a :class:`StepTick` naming the last pose and frame
+  published (zenoh gives no order across keys: the flight interface and the vision process
+  wait for those before they act on the step), and then *waits* before the next step until every gate due
+  at this tick is open; then it reads the MAVLink that came in while it waited (at this
+  tick, on any machine and at any ``--speed``) and steps on.
 
   - ``onboard``: the flight interface publishes a :class:`LockstepAck` on
     :func:`rhtl.keys.lockstep_ack` saying it has done everything due up to ``done_t_s``
-    (the setpoint of that period is on the MAVLink socket) and will next need to act at
-    ``next_due_s``. While an arrival it published waits for the planner's decision, its
-    ``next_due_s`` is its ``done_t_s``: the world stops until the decision has reached the
-    flight interface. The SITL waits at tick t iff ``next_due_s <= t`` and
-    ``done_t_s < t``; between setpoints no round trip is made.
+    (whatever it sends because of that tick is on the MAVLink socket) and will next need
+    to act at ``next_due_s``. Its actors are the setpoint loop and, before the loop, the
+    one thread running the start-up or the take-off (:mod:`onboard.lockstep_responder`):
+    the world waits at every tick that thread wakes at until it sleeps again. The SITL
+    waits at tick t iff ``next_due_s <= t`` and ``done_t_s < t``; between those no round
+    trip is made. With ``join=("onboard", ...)`` it also waits for the first answer.
   - ``vision``: on a tick that rendered a frame, the SITL waits until the vision process
     has published that frame's :class:`rhtl.messages.Observation` (``frame_seq`` ≥ the
     frame's). The vision process needs no change: its observation *is* its answer.
+  - ``planner`` (``rhtl run``): the onboard ack's ``awaiting_seq`` says the vehicle waits
+    for a planner command newer than that one (-1: it does not): 0 before the take-off
+    was commanded, ``S`` once the move of command ``S`` has arrived. Awaiting 0 the SITL
+    waits at every tick until the planner has had a command acknowledged (its
+    :class:`PlannerAck` ``command_seq``); awaiting ``S`` it waits on every rendered frame
+    until the planner has *handled* that frame's observation (``frame_seq``): found it
+    unfit (taken before the arrival, from another cell, empty) or decided on it. A
+    decision to move ends the wait once the onboard process has acknowledged the command
+    (``command_seq`` > ``awaiting_seq``); until the onboard ack says so too (a fresh
+    ``awaiting_seq`` of -1, sent as the command is taken) the SITL waits for *onboard*.
+    So the take-off starts, and every move starts, at a tick fixed by the ticks before it;
+    a hover decision handles the frame and waits ``hover_s`` of frames, not of anybody's
+    clock. With ``join=(..., "planner")`` a planner that has not answered yet counts as
+    one that has commanded nothing.
 
-* Why deterministic: every input a participant acts on (poses, frames, the clock) has been
-  published before the SITL waits, and the SITL does not produce the next input until the
-  answer to this one is in. So what each process computes at tick t depends on the ticks
-  up to t only, never on how fast the machine is; the MAVLink setpoint is sent before the
-  ack on the same host, so it is in the SITL's socket when the next step reads it.
+* Why deterministic: every input a participant acts on (poses, frames, the clock, the
+  autopilot's MAVLink up to the marker) has been published before the SITL waits, and the
+  SITL does not produce the next input until the answer to this one is in. So what each
+  process computes at tick t depends on the ticks up to t only, never on how fast the
+  machine is; what it sends to the autopilot is on the socket before its answer, so the
+  SITL reads it at the same tick in every run.
 
 * A participant that stops answering does not hang the run: :meth:`StepBarrier.wait`
   gives up after ``timeout_wall_s`` of wall time (the only wall-clock in the protocol) and
   raises :class:`LockstepTimeout` naming who did not answer and for which tick.
 
-This module is pure bookkeeping (no sockets): the SITL (:mod:`sitl.app`) and the flight
-interface (:mod:`onboard.lockstep_responder`) wire it to zenoh.
+This module is pure bookkeeping (no sockets): the SITL (:mod:`sitl.app`), the flight
+interface (:mod:`onboard.lockstep_responder`) and the planner
+(:mod:`ground_station.lockstep_planner`) wire it to zenoh.
 """
 
 from __future__ import annotations
@@ -43,8 +65,12 @@ from dataclasses import dataclass
 from rhtl.errors import RhtlError
 from rhtl.messages import MAX_TIME_S, WIRE_VERSION, MessageError
 
-PARTICIPANTS = ("onboard", "vision")
-_ACK = struct.Struct("<4sBxxxdd")
+PARTICIPANTS = ("onboard", "vision", "planner")
+_ACK = struct.Struct("<4sBxxxddq")
+_PLANNER_ACK = struct.Struct("<4sBxxxqq")
+_STEP = struct.Struct("<4sBxxxdqq")
+_MAX_SEQ = 2**62
+PLANNER_DONE_SEQ = _MAX_SEQ  # command_seq of a planner that has finished: never wait for it
 _NEVER_S = MAX_TIME_S  # next_due_s of a participant with nothing scheduled
 
 
@@ -63,36 +89,103 @@ class LockstepTimeout(RhtlError, TimeoutError):
 @dataclass(frozen=True)
 class LockstepAck:
     """``done_t_s``: everything due up to this simulated time is done; ``next_due_s``: the
-    next simulated time the sender must act at (:data:`_NEVER_S` for nothing scheduled)."""
+    next simulated time the sender must act at (:data:`_NEVER_S` for nothing scheduled);
+    ``awaiting_seq``: the vehicle waits for a planner command newer than this one (0: the
+    take-off; ``S``: the move of command ``S`` has arrived), -1: it waits for none."""
 
     done_t_s: float
     next_due_s: float
+    awaiting_seq: int = -1
 
     def to_bytes(self) -> bytes:
-        return _ACK.pack(b"RLCK", WIRE_VERSION, self.done_t_s, min(self.next_due_s, _NEVER_S))
+        return _ACK.pack(
+            b"RLCK", WIRE_VERSION, self.done_t_s, min(self.next_due_s, _NEVER_S), self.awaiting_seq
+        )
 
     @classmethod
     def from_bytes(cls, data: bytes) -> LockstepAck:
         if len(data) != _ACK.size:
             raise MessageError(f"lockstep ack: {len(data)} bytes, expected {_ACK.size}")
-        magic, version, done, due = _ACK.unpack(data)
-        if magic != b"RLCK":
-            raise MessageError(f"lockstep ack: magic {magic!r}, expected b'RLCK'")
-        if version != WIRE_VERSION:
-            raise MessageError(f"lockstep ack: version {version}, expected {WIRE_VERSION}")
+        magic, version, done, due, awaiting = _ACK.unpack(data)
+        _check_header("lockstep ack", magic, b"RLCK", version)
         for name, v in (("done_t_s", done), ("next_due_s", due)):
             if not math.isfinite(v) or not 0.0 <= v <= MAX_TIME_S:
                 raise MessageError(f"lockstep ack: {name} = {v!r}, expected [0, {MAX_TIME_S:g}]")
-        return cls(done_t_s=done, next_due_s=due)
+        _check_seq("lockstep ack", "awaiting_seq", awaiting, -1)
+        return cls(done_t_s=done, next_due_s=due, awaiting_seq=awaiting)
+
+
+@dataclass(frozen=True)
+class PlannerAck:
+    """The planner's answer: every observation up to ``frame_seq`` is handled (-1: none
+    yet), and the onboard process has acknowledged every command up to ``command_seq``
+    (:data:`PLANNER_DONE_SEQ`: the planner has finished and is never waited for again)."""
+
+    frame_seq: int
+    command_seq: int
+
+    def to_bytes(self) -> bytes:
+        return _PLANNER_ACK.pack(b"RLPA", WIRE_VERSION, self.frame_seq, self.command_seq)
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> PlannerAck:
+        if len(data) != _PLANNER_ACK.size:
+            raise MessageError(f"planner ack: {len(data)} bytes, expected {_PLANNER_ACK.size}")
+        magic, version, frame_seq, command_seq = _PLANNER_ACK.unpack(data)
+        _check_header("planner ack", magic, b"RLPA", version)
+        _check_seq("planner ack", "frame_seq", frame_seq, -1)
+        _check_seq("planner ack", "command_seq", command_seq, 0)
+        return cls(frame_seq=frame_seq, command_seq=command_seq)
+
+
+@dataclass(frozen=True)
+class StepTick:
+    """The SITL's step, for followers that must see it whole: its time, and the seq of the
+    last motion-capture pose and camera frame published up to it (-1: none yet). zenoh runs
+    each subscriber's callbacks on its own thread, so a tick can be handled before the pose
+    published ahead of it; a follower that acts on a tick waits until it has handled that
+    pose (and, for a frame, the poses up to it)."""
+
+    t_s: float
+    pose_seq: int
+    frame_seq: int
+
+    def to_bytes(self) -> bytes:
+        return _STEP.pack(b"RLST", WIRE_VERSION, self.t_s, self.pose_seq, self.frame_seq)
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> StepTick:
+        if len(data) != _STEP.size:
+            raise MessageError(f"step tick: {len(data)} bytes, expected {_STEP.size}")
+        magic, version, t_s, pose_seq, frame_seq = _STEP.unpack(data)
+        _check_header("step tick", magic, b"RLST", version)
+        if not math.isfinite(t_s) or not 0.0 <= t_s <= MAX_TIME_S:
+            raise MessageError(f"step tick: t_s = {t_s!r}, expected [0, {MAX_TIME_S:g}]")
+        _check_seq("step tick", "pose_seq", pose_seq, -1)
+        _check_seq("step tick", "frame_seq", frame_seq, -1)
+        return cls(t_s=t_s, pose_seq=pose_seq, frame_seq=frame_seq)
+
+
+def _check_header(what: str, magic: bytes, expected: bytes, version: int) -> None:
+    if magic != expected:
+        raise MessageError(f"{what}: magic {magic!r}, expected {expected!r}")
+    if version != WIRE_VERSION:
+        raise MessageError(f"{what}: version {version}, expected {WIRE_VERSION}")
+
+
+def _check_seq(what: str, name: str, v: int, lowest: int) -> None:
+    if not lowest <= v <= _MAX_SEQ:
+        raise MessageError(f"{what}: {name} = {v}, expected [{lowest}, 2**62]")
 
 
 class StepBarrier:
     """The SITL's side: the latest answer of each participant, and the wait for a tick.
 
-    ``required``: who is waited for. The flight interface is waited for from its first
-    answer on (``rhtl run`` starts it only once poses and an observation are in, so the
-    world cannot wait for it at t = 0; nothing before take-off is on its schedule anyway);
-    vision from the first frame on, with ``join_timeout_wall_s`` for its first answer.
+    ``required``: who is waited for: the flight interface and the planner from their first
+    answer on, vision from the first frame on; ``join``: who is also waited for *before*
+    its first answer (``rhtl run``: the flight interface from the first step, so the world
+    does not move while the stack starts; the planner from the moment the vehicle waits
+    for the take-off), with ``join_timeout_wall_s`` for a first answer.
     Thread-safe: answers arrive on zenoh callback threads."""
 
     def __init__(
@@ -101,17 +194,20 @@ class StepBarrier:
         timeout_wall_s: float = 10.0,
         join_timeout_wall_s: float = 60.0,
         monotonic: Callable[[], float] = time.monotonic,
+        join: tuple[str, ...] = (),
     ) -> None:
-        unknown = [p for p in required if p not in PARTICIPANTS]
+        unknown = [p for p in (*required, *join) if p not in PARTICIPANTS]
         if unknown:
             raise ValueError(f"lockstep participants {unknown}: expected some of {PARTICIPANTS}")
         self.required = required
+        self.join = join
         self.timeout_wall_s = timeout_wall_s
         self.join_timeout_wall_s = join_timeout_wall_s
         self._monotonic = monotonic
         self._cond = threading.Condition()
         self._onboard: LockstepAck | None = None
         self._vision_seq = -1
+        self._planner: PlannerAck | None = None
         self.waits = 0  # ticks at which the SITL had to wait for someone
         self.wait_wall_s = 0.0
 
@@ -128,22 +224,56 @@ class StepBarrier:
             self._vision_seq = max(self._vision_seq, frame_seq)
             self._cond.notify_all()
 
-    # ------------------------------------------------------------------ the wait
-    def missing(self, t_s: float, frame_seq: int | None) -> tuple[str, ...]:
-        """Who must still answer before the world steps past tick ``t_s`` (``frame_seq``:
-        the frame rendered at this tick, if any)."""
+    def planner_answered(self, ack: PlannerAck) -> None:
         with self._cond:
-            return self._missing(t_s, frame_seq)
+            old = self._planner
+            if old is None:
+                self._planner = ack
+            else:  # both fields only grow: a reordered answer never moves them back
+                self._planner = PlannerAck(
+                    max(old.frame_seq, ack.frame_seq), max(old.command_seq, ack.command_seq)
+                )
+            self._cond.notify_all()
 
-    def _missing(self, t_s: float, frame_seq: int | None) -> tuple[str, ...]:
+    # ------------------------------------------------------------------ the wait
+    def missing(self, t_s: float, frame_seq: int | None, joins: bool = True) -> tuple[str, ...]:
+        """Who must still answer before the world steps past tick ``t_s`` (``frame_seq``:
+        the frame rendered at this tick, if any; ``joins``: whether those in ``join`` are
+        waited for before their first answer: the SITL holds that until it has published
+        what they start from, a pose and a frame)."""
+        with self._cond:
+            return self._missing(t_s, frame_seq, joins)
+
+    def _missing(self, t_s: float, frame_seq: int | None, joins: bool = True) -> tuple[str, ...]:
         out = []
+        a, p = self._onboard, self._planner
         if "onboard" in self.required:
-            a = self._onboard  # not joined yet: nothing of it is due (see the class)
-            if a is not None and a.next_due_s <= t_s and a.done_t_s < t_s:
+            if a is None:
+                if joins and "onboard" in self.join:
+                    out.append("onboard")
+            elif a.next_due_s <= t_s and a.done_t_s < t_s:
                 out.append("onboard")
+            elif p is not None and 0 <= a.awaiting_seq < p.command_seq:
+                out.append("onboard")  # a command taken that its ack does not show yet
         if "vision" in self.required and frame_seq is not None and self._vision_seq < frame_seq:
             out.append("vision")
+        if "planner" in self.required and a is not None and a.awaiting_seq >= 0:
+            if p is None:
+                if joins and "planner" in self.join:
+                    out.append("planner")
+            elif p.command_seq <= a.awaiting_seq and (
+                a.awaiting_seq == 0 or (frame_seq is not None and p.frame_seq < frame_seq)
+            ):
+                out.append("planner")
         return tuple(out)
+
+    def _joined(self) -> bool:
+        """Every participant waited for has answered once (the timeout is the short one)."""
+        return (
+            ("vision" not in self.required or self._vision_seq >= 0)
+            and ("onboard" not in self.join or self._onboard is not None)
+            and ("planner" not in self.join or self._planner is not None)
+        )
 
     def wait(
         self,
@@ -151,13 +281,14 @@ class StepBarrier:
         frame_seq: int | None,
         stop: threading.Event,
         republish: Callable[[], None] | None = None,
+        joins: bool = True,
     ) -> None:
         """Block until nobody is missing at ``t_s`` (or ``stop`` is set). Raises
         :class:`LockstepTimeout` after the timeout (``join_timeout_wall_s`` while a
         required participant has never answered). ``republish`` is called every 0.1 s of
         waiting (the SITL re-sends its tick for processes that subscribed late)."""
         with self._cond:
-            missing = self._missing(t_s, frame_seq)
+            missing = self._missing(t_s, frame_seq, joins)
             if not missing:
                 return
             self.waits += 1
@@ -165,8 +296,7 @@ class StepBarrier:
             last_pub = start
             while missing and not stop.is_set():
                 now = self._monotonic()
-                joined = self._vision_seq >= 0 or "vision" not in self.required
-                limit = self.timeout_wall_s if joined else self.join_timeout_wall_s
+                limit = self.timeout_wall_s if self._joined() else self.join_timeout_wall_s
                 if now - start > limit:
                     self.wait_wall_s += now - start
                     raise LockstepTimeout(missing, t_s, limit)
@@ -178,7 +308,7 @@ class StepBarrier:
                     finally:
                         self._cond.acquire()
                 self._cond.wait(0.02)
-                missing = self._missing(t_s, frame_seq)
+                missing = self._missing(t_s, frame_seq, joins)
             self.wait_wall_s += self._monotonic() - start
 
 

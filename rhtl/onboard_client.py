@@ -86,6 +86,9 @@ class OnboardClient:
         self._lost: str | None = None
         self._local_abort: str | None = None  # abort(): this side gave up the flight
         self._stop = threading.Event()
+        # called with a command's seq once the onboard state acknowledges it (--lockstep:
+        # ground_station.lockstep_planner), on the zenoh callback thread
+        self.on_command_acked: Callable[[int], None] | None = None
         self._pub_cmd = session.declare_publisher(keys.planner_decision(vehicle))
         self._pub_hb = session.declare_publisher(keys.planner_heartbeat(vehicle))
         self._subs = [
@@ -109,9 +112,12 @@ class OnboardClient:
             with contextlib.suppress(ClockClosed, ClockStalled):
                 self._heard_s = self.clock.now_s()
             self._heard_wall_s = time.monotonic()
+            acked = None
             if self._pending is not None and st.acked_seq >= self._pending.seq:
-                self._pending = None
+                acked, self._pending = self._pending.seq, None
             self._cond.notify_all()
+        if acked is not None and self.on_command_acked is not None:
+            self.on_command_acked(acked)
 
     def _on_arrival(self, sample: Any) -> None:
         a = decode_sample(sample, Arrival.from_bytes, "arrival", log)

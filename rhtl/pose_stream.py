@@ -45,6 +45,9 @@ class PoseStream:
         self._wall_s = 0.0
         self._clock_s: float | None = None
         self._listeners: list[Callable[[MocapPose], None]] = []
+        # after every listener has had a pose (--lockstep: onboard.lockstep_responder waits
+        # until the pose a step names has been forwarded)
+        self._handled_listeners: list[Callable[[MocapPose], None]] = []
         self._sub: Any = None
         # one publisher per stream (issue 14): others refused, the first of them reported
         self.publisher = PublisherLock("the motion-capture pose key")
@@ -56,6 +59,10 @@ class PoseStream:
 
     def add_listener(self, fn: Callable[[MocapPose], None]) -> None:
         self._listeners.append(fn)
+
+    def add_handled_listener(self, fn: Callable[[MocapPose], None]) -> None:
+        """``fn(pose)`` once every :meth:`add_listener` listener has handled ``pose``."""
+        self._handled_listeners.append(fn)
 
     def on_sample(self, sample: Any) -> None:
         """A pose from zenoh: decoded, and admitted only from the publisher locked on to
@@ -84,6 +91,8 @@ class PoseStream:
             self.count += 1
             self._cond.notify_all()
         for fn in self._listeners:
+            fn(pose)
+        for fn in self._handled_listeners:
             fn(pose)
 
     def latest(self) -> MocapPose | None:

@@ -25,10 +25,13 @@ Design decisions:
   ``{"op": "truth"}``, ``{"op": "faults", "set": {...}}`` and ``{"op": "stats"}`` (tests).
 * Camera and floor come from :mod:`sitl.camera` and :mod:`sitl.floor`; the camera is
   rendered at ``rate_hz`` of simulated time from the true pose, including tilt.
-* ``lockstep`` (opt-in, one vehicle): after each step the loop waits at a
-  :class:`rhtl.lockstep.StepBarrier` until the flight interface has answered the ticks it
-  had something due at and the vision process has observed the frame of this step (the
-  protocol and why it is deterministic: :mod:`rhtl.lockstep`). Ticks then say ``speed`` 0
+* ``lockstep`` (opt-in, one vehicle): after each step (which ends its MAVLink with a
+  ``SYSTEM_TIME`` marker) the loop waits at a :class:`rhtl.lockstep.StepBarrier` until the
+  flight interface has answered the tick, the vision process has observed the frame of
+  this step and, while the vehicle waits for a decision, the planner has handled it; then
+  it reads the MAVLink that came in (the protocol and why it is deterministic:
+  :mod:`rhtl.lockstep`). ``lockstep_join`` (``rhtl run``) holds the world at the first
+  step until the flight interface has answered. Ticks then say ``speed`` 0
   (no follower extrapolates past a tick) and frames are published with BLOCK (a frame
   the barrier waits for must not be dropped). A participant silent for
   ``lockstep_timeout_wall_s`` stops the loop with :class:`rhtl.lockstep.LockstepTimeout`.
@@ -52,7 +55,7 @@ from pymavlink.dialects.v20 import ardupilotmega, common
 
 from rhtl import keys
 from rhtl.clock import ManualClock
-from rhtl.lockstep import LockstepAck, StepBarrier
+from rhtl.lockstep import LockstepAck, PlannerAck, StepBarrier, StepTick
 from rhtl.messages import CameraFrame, ClockTick, MessageError, MocapPose, Observation
 from rhtl.mission import Mission
 from rhtl.publisher_lock import put_with_source
@@ -71,6 +74,8 @@ from sitl.px4_dialect import Px4Dialect
 from sitl.vehicle import Quadrotor, VehicleParams, VehicleState
 
 log = logging.getLogger(__name__)
+
+FLOOR_HZ = 50.0  # the floor follows the vehicle's visits every 20 ms
 
 
 @dataclass(frozen=True)
@@ -99,6 +104,9 @@ class SitlOptions:
     lockstep: bool = False  # wait for the flight interface (and vision) every step
     lockstep_timeout_wall_s: float = 10.0  # a participant silent this long: the run stops
     lockstep_join_timeout_wall_s: float = 60.0  # ... before it has answered once
+    # rhtl run: the flight interface is waited for from the first step and the planner from
+    # the moment the vehicle waits for its take-off, before either has answered once
+    lockstep_join: bool = False
 
 
 class Simulation:
@@ -192,8 +200,8 @@ class Simulation:
             self.renderer = FloorRenderer(mission, cam, seed=options.seed)
         self._camera_rng = np.random.default_rng(options.seed + 3)
         self._frame_seq = 0
-        self._next_frame_s = 0.0
-        self._next_floor_s = 0.0
+        self._frames_due = 0  # frames and floor updates scheduled so far (see _due)
+        self._floor_updates_due = 0
         self._next_truth_s = 0.0
         self.frames_rendered = 0
         self.render_s_total = 0.0
@@ -204,17 +212,28 @@ class Simulation:
         self._last_frame_bytes: bytes | None = None
         self.barrier: StepBarrier | None = None
         self._lockstep_subs: list[Any] = []
+        self._pub_step: Any = None
+        self._last_frame_seq = -1
         if options.lockstep:
             if session is None:
                 raise ValueError("--lockstep needs zenoh (its participants answer on it)")
-            required = ("onboard", "vision") if options.camera else ("onboard",)
+            # the planner joins with its first answer (rhtl run); rhtl fly has none
+            required = ("onboard", "vision", "planner") if options.camera else ("onboard",)
             self.barrier = StepBarrier(
                 required,
                 timeout_wall_s=options.lockstep_timeout_wall_s,
                 join_timeout_wall_s=options.lockstep_join_timeout_wall_s,
+                join=("onboard", "planner") if options.lockstep_join else (),
+            )
+            self._pub_step = session.declare_publisher(
+                keys.lockstep_step(options.vehicle_name),
+                congestion_control=zenoh.CongestionControl.BLOCK,
             )
             self._lockstep_subs = [
                 session.declare_subscriber(keys.lockstep_ack(options.vehicle_name), self._on_ack),
+                session.declare_subscriber(
+                    keys.lockstep_planner(options.vehicle_name), self._on_planner_ack
+                ),
                 session.declare_subscriber(
                     keys.vision_observation(options.vehicle_name), self._on_observation
                 ),
@@ -237,6 +256,13 @@ class Simulation:
         except MessageError as exc:
             log.warning("lockstep: bad ack: %s", exc)
 
+    def _on_planner_ack(self, sample: zenoh.Sample) -> None:
+        assert self.barrier is not None
+        try:
+            self.barrier.planner_answered(PlannerAck.from_bytes(sample.payload.to_bytes()))
+        except MessageError as exc:
+            log.warning("lockstep: bad planner ack: %s", exc)
+
     def _on_observation(self, sample: zenoh.Sample) -> None:
         assert self.barrier is not None
         try:
@@ -250,7 +276,15 @@ class Simulation:
         """Under ``lockstep``: wait until this step has been answered (raises
         :class:`rhtl.lockstep.LockstepTimeout`); otherwise return at once."""
         if self.barrier is not None:
-            self.barrier.wait(self.t_s, self.frame_seq_this_step, stop, self._republish)
+            started = self.last_mocap is not None and (
+                self.renderer is None or self._last_frame_bytes is not None
+            )  # the joining processes start from a pose and a frame: publish those first
+            self.barrier.wait(
+                self.t_s, self.frame_seq_this_step, stop, self._republish, joins=started
+            )
+            # what the answers sent is read now, at this tick, whatever the speed (the
+            # pacer, under lockstep, only sleeps)
+            self.service_mavlink()
 
     def _republish(self) -> None:
         """While waiting: the last pose, frame and tick again, for a process that
@@ -266,6 +300,8 @@ class Simulation:
             self.frame_seq_this_step = None
             t = self.step_physics()
             self.step_io(t)
+            if self.barrier is not None:
+                self.server.send_step_marker(t)
             s = self.vehicle.state
             self.step_floor(t, [tuple(s.pos_enu_m)])
             self.step_camera(t, ())
@@ -287,23 +323,33 @@ class Simulation:
 
     def step_floor(self, t: float, positions_enu_m: list[tuple[float, ...]]) -> None:
         """Every vehicle's visit (``positions_enu_m``) on the floor, every 20 ms."""
-        if t < self._next_floor_s:
+        if not self._due(self._floor_updates_due, FLOOR_HZ):
             return
-        self._next_floor_s += 0.02
+        self._floor_updates_due += 1
         changed = self.floor.update_all(t, positions_enu_m)
         if (changed or t >= self._next_truth_s) and self._pub_floor is not None:
             self._next_truth_s = t + 1.0
             self._pub_floor.put(self.floor.truth(t).to_bytes())
 
     def step_camera(self, t: float, others: Sequence[VehicleState]) -> None:
-        if self.renderer is not None and t >= self._next_frame_s:
-            self._next_frame_s += 1.0 / self.options.camera_rate_hz
+        if self.renderer is not None and self._due(self._frames_due, self.options.camera_rate_hz):
+            self._frames_due += 1
             self._camera_frame(t, others)
+
+    def _due(self, k: int, rate_hz: float) -> bool:
+        """Event ``k`` of a ``rate_hz`` schedule is due from the first step at or after
+        ``k / rate_hz``: compared as step counts (``steps * rate >= k * physics_hz``, exact
+        for whole rates), so a schedule is the same pattern of steps wherever it is looked
+        at, never a float sum that drifts and breaks ties differently as time goes on."""
+        return self.steps * rate_hz >= k * self.options.physics_hz
 
     def publish_clock(self, t: float) -> None:
         if self._pub_clock is not None:
             speed = 0.0 if self.options.lockstep else (self.options.speed or 0.0)
             self._pub_clock.put(ClockTick(t_s=t, speed=speed).to_bytes())
+        if self._pub_step is not None:
+            pose_seq = -1 if self.last_mocap is None else self.last_mocap.seq
+            self._pub_step.put(StepTick(t, pose_seq, self._last_frame_seq).to_bytes())
 
     def service_mavlink(self) -> None:
         """Answer MAVLink that arrived since the last step, at the current simulated time."""
@@ -333,7 +379,7 @@ class Simulation:
             self._pub_frame.put(data)
             if self.barrier is not None:
                 self._last_frame_bytes = data
-                self.frame_seq_this_step = seq
+                self.frame_seq_this_step = self._last_frame_seq = seq
 
     # ------------------------------------------------------------------ control (tests)
     def truth(self) -> dict[str, Any]:
@@ -462,7 +508,8 @@ class Pacer:
     falls more than ``max_lag_wall_s`` behind its schedule (a loaded machine) does not sprint
     to catch up — every follower of the clock would then see stale data in simulated time —
     it forgives the debt and goes on at ``speed`` from where it is, as Gazebo slows its
-    real-time factor down (``inf``: always catch up)."""
+    real-time factor down (``inf``: always catch up). Under lockstep it only sleeps: MAVLink
+    is read after the barrier, at the tick the answers were given for."""
 
     def __init__(self, speed: float | None, sim: World, max_lag_wall_s: float = 0.05) -> None:
         self.speed = speed
@@ -471,6 +518,7 @@ class Pacer:
         self.max_lag_allowed_wall_s = max_lag_wall_s
         self.max_lag_wall_s = 0.0  # how far the loop fell behind its schedule, at worst
         self.forgiven_wall_s = 0.0  # wall time given up instead of being made up
+        self._lockstep = getattr(sim, "barrier", None) is not None
         sim.pacer = self
 
     def wait_for(self, t_sim_s: float, stop: threading.Event) -> None:
@@ -488,6 +536,9 @@ class Pacer:
             ahead = deadline - time.monotonic()
             if ahead <= 0.0002:
                 return
+            if self._lockstep:  # read once after the barrier, never at a load-dependent tick
+                time.sleep(min(ahead, 0.05))
+                continue
             readable, _, _ = select.select(self._sim.links, [], [], min(ahead, 0.05))
             if readable:
                 self._sim.service_mavlink()

@@ -123,6 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
         "ticks, vision have answered: the same outcome at any speed and load",
     )
     p.add_argument(
+        "--lockstep-join",
+        action="store_true",
+        help="with --lockstep: hold the world at the first step until the flight interface "
+        "has answered, and before the take-off until a planner has commanded it (rhtl run)",
+    )
+    p.add_argument(
         "--lockstep-timeout",
         type=float,
         default=10.0,
@@ -202,6 +208,8 @@ def main(argv: list[str]) -> int:
         require_flight_triggers(mission)
         if args.lockstep and fleet.is_fleet:
             raise ValueError("--lockstep: one vehicle only (a fleet file was given)")
+        if args.lockstep_join and not args.lockstep:
+            raise ValueError("--lockstep-join needs --lockstep")
         if args.lockstep and args.zenoh_listen == "none":
             raise ValueError("--lockstep needs zenoh: its participants answer on it")
         for flag, v in (
@@ -248,6 +256,7 @@ def main(argv: list[str]) -> int:
         lockstep=args.lockstep,
         lockstep_timeout_wall_s=args.lockstep_timeout,
         lockstep_join_timeout_wall_s=args.lockstep_join_timeout,
+        lockstep_join=args.lockstep_join,
     )
     listen = [] if args.zenoh_listen == "none" else [args.zenoh_listen]
     try:

@@ -153,6 +153,16 @@ class MavlinkServer:
                     if msg is not None:
                         link.send(msg)
 
+    def send_step_marker(self, now_s: float) -> None:
+        """``--lockstep``: ``SYSTEM_TIME`` with this step's time, after everything else the
+        step sent: a follower that has read it has read the whole step
+        (:mod:`rhtl.lockstep`). ``time_boot_ms`` is the step time rounded to the ms."""
+        if self.rebooting:
+            return
+        msg = self.m.MAVLink_system_time_message(0, round(now_s * 1000.0) & 0xFFFFFFFF)
+        for link in self.links:
+            link.send(msg)
+
     def _boot(self, now_s: float) -> None:
         self._boot_at_s = None
         self.boots += 1

@@ -145,6 +145,12 @@ def process_main(argv: list[str]) -> int:
     )
     add_vehicle_option(p)
     p.add_argument("--fusion-frames", type=int, default=3, help="temporal vote window (frames)")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="rhtl sitl --lockstep: classify each frame with exactly the poses published up "
+        "to it (the SITL's step messages name them)",
+    )
     a = p.parse_args(argv)
     if a.fusion_frames < 1:
         raise UsageError(f"--fusion-frames {a.fusion_frames}: expected >= 1")
@@ -157,7 +163,7 @@ def process_main(argv: list[str]) -> int:
     if not a.zenoh_listen:
         a.zenoh_listen = ["tcp/127.0.0.1:0"]
     mission = _load(a.mission, a.vehicle)
-    settings = VisionSettings(vehicle=a.vehicle, fusion_window=a.fusion_frames)
+    settings = VisionSettings(vehicle=a.vehicle, fusion_window=a.fusion_frames, lockstep=a.lockstep)
     try:
         session = open_session(listen=a.zenoh_listen, connect=a.zenoh_connect)
     except ValueError as exc:

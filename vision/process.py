@@ -36,6 +36,7 @@ import zenoh
 
 from rhtl import keys
 from rhtl.camera_model import CameraModel
+from rhtl.lockstep import StepTick
 from rhtl.messages import CameraFrame, MessageError, MocapPose, Observation
 from rhtl.mission import Mission
 from rhtl.publisher_lock import PublisherLock
@@ -56,6 +57,7 @@ class VisionSettings:
     fusion_max_age_s: float = 0.5
     max_extrapolation_s: float = 0.05
     max_pose_gap_s: float = 0.1
+    lockstep: bool = False  # each frame waits for the poses its step names (rhtl.lockstep)
 
 
 class VisionPipeline:
@@ -169,6 +171,12 @@ class VisionProcess:
             session.declare_subscriber(keys.mocap_pose(v), self._on_pose),
             session.declare_subscriber(keys.camera_frame(v), self._on_frame),
         ]
+        # --lockstep: the last pose published up to each frame (from the SITL's steps), and
+        # the newest pose in the buffer: a frame waits until that pose is in
+        self._frame_pose_seq: dict[int, int] = {}
+        self._pose_seq_in = -1
+        if self.settings.lockstep:
+            self._subs.append(session.declare_subscriber(keys.lockstep_step(v), self._on_step))
 
     # ------------------------------------------------------------------ zenoh callbacks
     def _on_pose(self, sample: zenoh.Sample) -> None:
@@ -186,7 +194,40 @@ class VisionProcess:
         if self.poses.add(pose):
             with self._cond:
                 self.stats.poses_in += 1
+                self._pose_seq_in = max(self._pose_seq_in, pose.seq)
                 self._cond.notify_all()
+
+    def _on_step(self, sample: zenoh.Sample) -> None:
+        try:
+            step = StepTick.from_bytes(sample.payload.to_bytes())
+        except MessageError as exc:
+            log.warning("ignoring bad step message: %s", exc)
+            return
+        if step.frame_seq < 0:
+            return
+        with self._cond:  # the step that published the frame comes first: keep its pose
+            self._frame_pose_seq.setdefault(step.frame_seq, step.pose_seq)
+            while len(self._frame_pose_seq) > 64:
+                self._frame_pose_seq.pop(next(iter(self._frame_pose_seq)))
+            self._cond.notify_all()
+
+    def _wait_lockstep_poses(self, frame_seq: int) -> None:
+        """--lockstep: until the step of ``frame_seq`` is known and its pose is in (zenoh
+        gives no order across keys). The SITL waits for this frame's observation, so nothing
+        later can arrive meanwhile; 5 s of wall time at most (then logged)."""
+        with self._cond:
+            ok = self._cond.wait_for(
+                lambda: (
+                    self._closed
+                    or (
+                        (need := self._frame_pose_seq.get(frame_seq)) is not None
+                        and self._pose_seq_in >= need
+                    )
+                ),
+                timeout=5.0,
+            )
+        if not ok:
+            log.warning("lockstep: frame %d: its step or pose did not arrive in 5 s", frame_seq)
 
     def _on_frame(self, sample: zenoh.Sample) -> None:
         data = sample.payload.to_bytes()
@@ -225,8 +266,10 @@ class VisionProcess:
             self.stats.frames_out_of_order += 1
             return
         self._last_frame_t = frame.t_s
+        if self.settings.lockstep:
+            self._wait_lockstep_poses(frame.seq)
         pose = self.poses.pose_at(frame.t_s)
-        if pose is None:
+        if pose is None and not self.settings.lockstep:  # lockstep: nothing later will come
             pose = self._wait_for_late_pose(frame.t_s)
         if pose is None:
             self.stats.frames_without_pose += 1

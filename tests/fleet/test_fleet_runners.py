@@ -17,6 +17,7 @@ from ground_station.mission_runner import MissionRunner, ObservationBuffer
 from ground_station.planner.fleet_planner import FleetPlanner
 from rhtl.clock import ManualClock
 from rhtl.fleet import load_fleet
+from rhtl.flight import CellReached
 from rhtl.messages import CellObservation, MocapPose, Observation
 from rhtl.mission import AfterVisit
 from rhtl.pose_stream import PoseStream
@@ -85,6 +86,7 @@ class FakeVehicle:
         with self.w.lock:
             self.w.enter(self.name, self.w.cells[self.name])
             self._sense()
+            return CellReached(self.w.cells[self.name], self.w.clock.now_s())
 
     def hold(self, s: float) -> None:
         with self.w.lock:

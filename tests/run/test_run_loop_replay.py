@@ -20,6 +20,7 @@ from ground_station.planner.controller import Decision
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RunRecorder
 from ground_station.recording_reader import read_recording
 from rhtl.clock import ManualClock
+from rhtl.flight import CellReached
 from rhtl.messages import CellObservation, MocapPose, Observation
 from rhtl.mission import parse_mission
 from rhtl.pose_stream import PoseStream
@@ -124,6 +125,7 @@ class FakeWorld:
 
     def take_off(self):
         self._sense()
+        return CellReached(self.cell, self.clock.now_s())
 
     def hold(self, duration_s):
         pass
