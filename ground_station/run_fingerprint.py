@@ -9,12 +9,14 @@ decisions recorded in its ``run.mcap``, only what the flight *decided and achiev
 * each recorded decision: its step, input cell, next cell, target cell, status and the
   sensed window.
 
-Left out: every wall-clock or latency field (``wall_s``, ``planner_ms``, ``planner_cpu_ms``,
-``setpoint_hz``, ``flight``, ``link``, ``recorder``, ``sitl``), and simulated times
-(``t_s`` of served/visited, ``t_takeoff_s``, ``sim_s``, ``min_distance_to_avoid_m``): the
-take-off sequence (arming, offboard hand-over) is not on the lockstep schedule, so the
-mission may start a few simulated milliseconds apart. :func:`timing_fingerprint` keeps
-those times relative to take-off, for reporting how close two runs came.
+Left out: every wall-clock or latency field, and the simulated times, which
+:func:`timing_fingerprint` keeps relative to take-off.
+
+Under ``--lockstep`` the whole flight is on the step schedule (:mod:`rhtl.lockstep`), so
+much more is equal than that: :func:`summary_fingerprint` is ``summary.json`` without the
+fields that measure the machine (:data:`MACHINE_FIELDS`: wall time, planner and latency
+figures, link and recorder counters, and how far the SITL ran while the stack shut down
+after landing), and :func:`setpoint_track` every setpoint sent, time and velocity.
 """
 
 from __future__ import annotations
@@ -55,6 +57,32 @@ def outcome_fingerprint(run_dir: Path) -> dict[str, Any]:
             for d in rec.decisions
         ],
     }
+
+
+# summary.json fields that measure the machine or the shutdown, not the flight
+MACHINE_FIELDS = ("wall_s", "speed", "sim_s", "planner_ms", "planner_cpu_ms", "link",
+                  "recorder", "sitl")  # fmt: skip
+# in summary["flight"]: wall-clock latency figures of the flight interface
+MACHINE_FLIGHT_SUFFIXES = ("_ms_p50", "_ms_p99")
+
+
+def summary_fingerprint(run_dir: Path) -> dict[str, Any]:
+    """``summary.json`` without :data:`MACHINE_FIELDS` (and the flight interface's
+    latency figures): what two lockstep runs of one seed must agree on exactly."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    out = {k: v for k, v in summary.items() if k not in MACHINE_FIELDS}
+    flight = out.get("flight")
+    if isinstance(flight, dict):
+        out["flight"] = {
+            k: v for k, v in flight.items() if not k.endswith(MACHINE_FLIGHT_SUFFIXES)
+        }
+    return out
+
+
+def setpoint_track(run_dir: Path) -> list[tuple[Any, Any, Any]]:
+    """Every recorded setpoint: time, velocity, mode."""
+    rec = read_recording(run_dir / "run.mcap")
+    return [(s.get("t_s"), s.get("vel_ned_mps"), s.get("mode")) for s in rec.setpoints]
 
 
 def timing_fingerprint(run_dir: Path) -> dict[str, Any]:

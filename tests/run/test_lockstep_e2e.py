@@ -1,7 +1,10 @@
 """``--lockstep`` end to end (slow): the paper mission flown twice in lockstep, once on a
 quiet machine at ``--speed max`` and once at ``--speed 5`` beside a CPU hog, must agree on
 every field of :func:`ground_station.run_fingerprint.outcome_fingerprint` (status, served,
-visited, deferred, violations, failsafe kinds, and every decision with its sensed window).
+visited, deferred, violations, failsafe kinds, and every decision with its sensed window),
+on ``summary.json`` apart from the fields that measure the machine
+(:func:`~ground_station.run_fingerprint.summary_fingerprint`: the simulated times of every
+visit, service and transition included), and on every setpoint sent, time and velocity.
 And a participant that stops answering stops the SITL with an error naming it."""
 
 from __future__ import annotations
@@ -16,7 +19,13 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.run_fingerprint import differences, outcome_fingerprint, timing_fingerprint
+from ground_station.run_fingerprint import (
+    differences,
+    outcome_fingerprint,
+    setpoint_track,
+    summary_fingerprint,
+    timing_fingerprint,
+)
 from rhtl import keys
 from rhtl.lockstep import LockstepAck
 from rhtl.processes import free_tcp_port, free_udp_port
@@ -78,20 +87,13 @@ def _lockstep_run(run_dir: Path, speed: str, *extra: str) -> subprocess.Complete
 @pytest.fixture(scope="module")
 def quiet_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("lockstep_quiet")
-    # 60 simulated seconds: enough decisions for the comparison below and for the skipped
-    # same-outcome test once it is enabled, at half the CI time of the whole mission
+    # 60 simulated seconds: 36 decisions, 5 services, the fire and the survivor appearing,
+    # at less than half the CI time of the whole mission
     proc = _lockstep_run(run_dir, "max", "--duration-s", "60")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return run_dir
 
 
-@pytest.mark.skip(
-    reason="issue 13 item 5, not done: the runner's decision after an arrival is not on the "
-    "lockstep schedule yet, so a loaded runner decides some simulated ms later per leg and "
-    "over 150 s one more (or one fewer) decision can fit before the end (measured: the first "
-    "87 decisions equal, 87 vs 88). Not an xfail: the gap is load-dependent, so a strict "
-    "xfail would pass by chance on a quiet machine and a lax one would prove nothing."
-)
 def test_same_outcome_on_a_loaded_machine_and_at_another_speed(
     quiet_run: Path, tmp_path: Path, cpu_hog: None
 ) -> None:
@@ -99,10 +101,21 @@ def test_same_outcome_on_a_loaded_machine_and_at_another_speed(
     proc = _lockstep_run(loaded, "5", "--duration-s", "60")
     assert proc.returncode == 0, proc.stderr[-3000:]
     a, b = outcome_fingerprint(quiet_run), outcome_fingerprint(loaded)
-    assert a["status"] == "ok" and a["decisions"] > 50
+    assert a["status"] == "ok" and a["decisions"] > 30 and len(a["served"]) >= 4
     timing = (timing_fingerprint(quiet_run), timing_fingerprint(loaded))
     assert differences(a, b) == [], json.dumps(timing)
     assert a == b
+    sa, sb = summary_fingerprint(quiet_run), summary_fingerprint(loaded)
+    assert differences(sa, sb) == []
+    track_a, track_b = setpoint_track(quiet_run), setpoint_track(loaded)
+    assert len(track_a) > 2000
+    first = next(
+        (i for i, (x, y) in enumerate(zip(track_a, track_b, strict=False)) if x != y), None
+    )
+    assert first is None and len(track_a) == len(track_b), (first, len(track_a), len(track_b))
+    # the loaded run really was slower: the same flight, at a different pace
+    wall = [json.loads((d / "summary.json").read_text())["wall_s"] for d in (quiet_run, loaded)]
+    assert wall[1] > wall[0], wall
 
 
 def test_differences_catch_a_planted_change(quiet_run: Path) -> None:
