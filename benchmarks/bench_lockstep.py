@@ -2,7 +2,8 @@
 vision and the flight interface in the loop, with and without lockstep. Prints one JSON
 object: for each mode the wall time, the simulated time, the real-time factor
 (sim_s / wall_s), the number of decisions and the status, and whether the lockstep runs'
-outcome fingerprints (:mod:`ground_station.run_fingerprint`) are equal.
+outcome fingerprints, summaries (machine fields aside) and setpoint tracks
+(:mod:`ground_station.run_fingerprint`) are equal.
 
 usage: python benchmarks/bench_lockstep.py [--runs 1] [--mission missions/paper.toml]
 """
@@ -21,7 +22,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from ground_station.run_fingerprint import differences, outcome_fingerprint  # noqa: E402
+from ground_station.run_fingerprint import (  # noqa: E402
+    differences,
+    outcome_fingerprint,
+    setpoint_track,
+    summary_fingerprint,
+)
 from rhtl.processes import rhtl_argv  # noqa: E402
 
 
@@ -53,7 +59,7 @@ def main() -> int:
     result: dict = {"mission": args.mission.name, "speed": "max", "cpus": os.cpu_count(),
                     "loadavg_before": os.getloadavg()[0]}  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
-        prints = []
+        prints, summaries, tracks = [], [], []
         for mode in ("lockstep", "free"):
             runs = []
             for i in range(args.runs):
@@ -61,9 +67,14 @@ def main() -> int:
                 runs.append(one_run(args.mission, mode == "lockstep", args.seed, out))
                 if mode == "lockstep":
                     prints.append(outcome_fingerprint(out))
+                    summaries.append(summary_fingerprint(out))
+                    tracks.append(setpoint_track(out))
             result[mode] = runs
         result["lockstep_outcomes_equal"] = all(p == prints[0] for p in prints)
         result["lockstep_differences"] = [differences(prints[0], p) for p in prints[1:]]
+        result["lockstep_summaries_equal"] = all(x == summaries[0] for x in summaries)
+        result["lockstep_setpoints_equal"] = all(x == tracks[0] for x in tracks)
+        result["lockstep_setpoints"] = len(tracks[0]) if tracks else 0
     lw = sum(r["wall_s"] for r in result["lockstep"]) / args.runs
     fw = sum(r["wall_s"] for r in result["free"]) / args.runs
     result["wall_ratio_lockstep_over_free"] = round(lw / fw, 3)
