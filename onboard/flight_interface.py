@@ -437,6 +437,8 @@ class FlightInterface:
                 seq=seq,
             )  # fmt: skip
         self._step_now()
+        if self.on_schedule is not None:  # --lockstep: the answer may say the move is taken
+            self.on_schedule()
         if command_mono_s is not None:
             self._rec.decision_ms.append((time.monotonic() - command_mono_s) * 1000.0)
 

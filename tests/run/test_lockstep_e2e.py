@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import subprocess
 import sys
 import time
@@ -41,27 +42,39 @@ def _rhtl(*args: str) -> list[str]:
     return [sys.executable, "-m", "rhtl.cli", *args]
 
 
+HOG_CPU = 0  # the loaded run and its hog share this core; other tests keep the rest
+
+
+def _on_hog_cpu() -> None:  # pragma: no cover - runs in the child before exec
+    os.sched_setaffinity(0, {HOG_CPU})
+
+
 def _burn() -> None:  # pragma: no cover - runs in the hog processes
+    _on_hog_cpu()
     x = 0
     while True:
         x = (x * 31 + 7) % 1000003
 
 
 @pytest.fixture
-def cpu_hog() -> Iterator[None]:
-    """One busy process per core, for the length of the test."""
+def cpu_hog() -> Iterator[list[multiprocessing.Process]]:
+    """Two busy processes on one core, for the length of the test; the loaded run is
+    pinned to that core too (its children inherit it), so the whole stack gets a third
+    of a core and the tests on the other workers are not starved."""
     procs = [multiprocessing.Process(target=_burn, daemon=True) for _ in range(2)]
     for p in procs:
         p.start()
     try:
-        yield
+        yield procs
     finally:
         for p in procs:
             p.terminate()
             p.join(5)
 
 
-def _lockstep_run(run_dir: Path, speed: str, *extra: str) -> subprocess.CompletedProcess[str]:
+def _lockstep_run(
+    run_dir: Path, speed: str, *extra: str, pinned: bool = False
+) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         _rhtl(
             "run",
@@ -80,7 +93,8 @@ def _lockstep_run(run_dir: Path, speed: str, *extra: str) -> subprocess.Complete
         ),
         capture_output=True,
         text=True,
-        timeout=700,
+        timeout=900,
+        preexec_fn=_on_hog_cpu if pinned else None,
     )
 
 
@@ -95,10 +109,10 @@ def quiet_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_same_outcome_on_a_loaded_machine_and_at_another_speed(
-    quiet_run: Path, tmp_path: Path, cpu_hog: None
+    quiet_run: Path, tmp_path: Path, cpu_hog: list[multiprocessing.Process]
 ) -> None:
     loaded = tmp_path / "loaded"
-    proc = _lockstep_run(loaded, "5", "--duration-s", "60")
+    proc = _lockstep_run(loaded, "5", "--duration-s", "60", pinned=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     a, b = outcome_fingerprint(quiet_run), outcome_fingerprint(loaded)
     assert a["status"] == "ok" and a["decisions"] > 30 and len(a["served"]) >= 4
@@ -113,9 +127,9 @@ def test_same_outcome_on_a_loaded_machine_and_at_another_speed(
         (i for i, (x, y) in enumerate(zip(track_a, track_b, strict=False)) if x != y), None
     )
     assert first is None and len(track_a) == len(track_b), (first, len(track_a), len(track_b))
-    # the loaded run really was slower: the same flight, at a different pace
-    wall = [json.loads((d / "summary.json").read_text())["wall_s"] for d in (quiet_run, loaded)]
-    assert wall[1] > wall[0], wall
+    # the load was there for the whole loaded run (the quiet run may share the machine with
+    # other tests, so wall times prove nothing either way)
+    assert all(p.is_alive() for p in cpu_hog)
 
 
 def test_differences_catch_a_planted_change(quiet_run: Path) -> None:
