@@ -73,9 +73,7 @@ def summary_fingerprint(run_dir: Path) -> dict[str, Any]:
     out = {k: v for k, v in summary.items() if k not in MACHINE_FIELDS}
     flight = out.get("flight")
     if isinstance(flight, dict):
-        out["flight"] = {
-            k: v for k, v in flight.items() if not k.endswith(MACHINE_FLIGHT_SUFFIXES)
-        }
+        out["flight"] = {k: v for k, v in flight.items() if not k.endswith(MACHINE_FLIGHT_SUFFIXES)}
     return out
 
 

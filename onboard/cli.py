@@ -254,7 +254,7 @@ def serve(args: argparse.Namespace, mission: Mission, identity: MavIdentity) -> 
             preflight=check, lockstep=responder,
         )  # fmt: skip
         if responder is not None:
-            responder.attach(fi, server.awaiting_seq)
+            responder.attach(fi, server.awaiting_seq, on_resent=server.republish_state)
         server.start()
         if responder is not None:
             responder.actor_done()  # start-up over: the vehicle waits for its take-off

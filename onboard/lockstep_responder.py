@@ -76,6 +76,7 @@ class LockstepResponder:
         self._poses: PoseStream | None = None
         self._fi: FlightInterface | None = None
         self._awaiting: Callable[[], int] = lambda: -1
+        self._on_resent: Callable[[], None] = lambda: None
         self._lock = threading.RLock()
         self._tick_s: float | None = None
         self._last: LockstepAck | None = None
@@ -93,9 +94,20 @@ class LockstepResponder:
         self._sub: Any = session.declare_subscriber(keys.lockstep_step(vehicle), self._on_step)
 
     # ------------------------------------------------------------------ wiring
-    def attach(self, fi: FlightInterface, awaiting: Callable[[], int] | None = None) -> None:
+    def attach(
+        self,
+        fi: FlightInterface,
+        awaiting: Callable[[], int] | None = None,
+        on_resent: Callable[[], None] | None = None,
+    ) -> None:
+        """``on_resent``: called (outside this responder's lock) when the SITL sends a step
+        again because it is still waiting: the server republishes its state then, since
+        a planner that subscribed after the world stopped would otherwise never hear it
+        (the state goes out at 10 Hz of a clock that no longer moves)."""
         with self._lock:
             self._fi = fi
+            if on_resent is not None:
+                self._on_resent = on_resent
             fi.lockstep = True
             fi.on_schedule = self.poke
             if awaiting is not None:
@@ -180,27 +192,35 @@ class LockstepResponder:
         with self._lock:
             if self._pending is None or step.t_s >= self._pending.t_s:
                 self._pending = step
-            self._apply_pending()
+            resent = self._apply_pending()
+        if resent:
+            self._on_resent()
 
     def _on_pose_handled(self, pose: MocapPose) -> None:
         with self._lock:
             self._pose_seq_done = max(self._pose_seq_done, pose.seq)
-            self._apply_pending()
+            resent = self._apply_pending()
+        if resent:
+            self._on_resent()
 
-    def _apply_pending(self) -> None:
+    def _apply_pending(self) -> bool:
+        """Apply the pending step if its pose is in; True if it was a step sent again."""
         step = self._pending
         if step is None:
-            return
+            return False
         if self._poses is not None and step.pose_seq > self._pose_seq_done:
-            return  # its pose is still on its way (another callback thread)
+            return False  # its pose is still on its way (another callback thread)
         self._pending = None
         self.sim_clock.update(step.t_s, 0.0)
         if self._tick_s is None or step.t_s > self._tick_s:
             self._tick_s = step.t_s
             self._answer()
-        elif step.t_s == self._tick_s:
+            return False
+        if step.t_s == self._tick_s:
             # the SITL re-sent its step while waiting (a lost answer?): answer again
             self._answer(resend=True)
+            return True
+        return False
 
     # ------------------------------------------------------------------ answers
 

@@ -326,6 +326,12 @@ class OnboardServer:
             stats=self.fi.stats.to_json_dict() if with_stats or landed else None,
         )
 
+    def republish_state(self) -> None:
+        """The state again, now (``--lockstep``: the SITL is waiting and the clock that
+        paces :meth:`_publish` has stopped)."""
+        if not self._stop.is_set():
+            self._publish_state()
+
     def _publish_state(self, with_stats: bool = False) -> None:
         with contextlib.suppress(ClockClosed, ClockStalled):
             self._pub_state.put(self.state(with_stats).to_bytes())

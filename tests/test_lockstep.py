@@ -210,7 +210,8 @@ def test_responder_answers_only_after_the_due_setpoint_is_sent() -> None:
     assert s.pub.sent == [LockstepAck(0.004, 0.004)]  # every tick answered: nothing owed
     fi = SimpleNamespace(setpoint_due_s=0.008, on_schedule=None, awaiting_seq=-1, lockstep=False)
     awaiting = [-1]
-    r.attach(fi, lambda: awaiting[0])  # type: ignore[arg-type]
+    resent: list[float] = []
+    r.attach(fi, lambda: awaiting[0], on_resent=lambda: resent.append(r.sim_clock.now_s()))  # type: ignore[arg-type]
     assert fi.lockstep is True  # attached: setpoints on the period grid
     s.on_tick(_Sample(0.008))  # the setpoint of 0.008 is due: no answer yet
     assert s.pub.sent[-1] == LockstepAck(0.004, 0.004)
@@ -224,8 +225,13 @@ def test_responder_answers_only_after_the_due_setpoint_is_sent() -> None:
     s.on_tick(_Sample(0.028))
     assert s.pub.sent[-1] == LockstepAck(0.028, 0.028, awaiting_seq=3)
     n = len(s.pub.sent)
+    assert resent == []  # new ticks are not "sent again"
     s.on_tick(_Sample(0.028))  # the SITL re-sent its tick: the answer goes out again
     assert len(s.pub.sent) == n + 1
+    # ... and the server republishes its state: the world has stopped, and with it the
+    # clock that paces the state, so a planner that subscribed late still hears it (seen
+    # in CI: the SITL held at t=1.008 s for the planner, the planner waited 60 s for a state)
+    assert resent == [0.028]
 
 
 def test_responder_holds_the_tick_while_the_actor_is_awake() -> None:

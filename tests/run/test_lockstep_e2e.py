@@ -196,3 +196,106 @@ def test_onboard_that_stops_answering_is_named(tmp_path: Path) -> None:
     # the SITL ran free until the first answer, then stopped at the first tick past 0.5 s
     assert "lockstep: onboard did not answer the tick at t=" in err
     assert "within 1.0 s of wall time" in err
+
+
+def test_a_planner_that_subscribes_after_the_world_stopped_still_hears_the_onboard_state(
+    tmp_path: Path,
+) -> None:
+    """The world stops for the planner before the take-off (``--lockstep-join``) and with it
+    the clock that paces the onboard state; a planner whose subscription comes up only
+    then (a loaded machine: seen in CI, the planner waited 60 s and gave up) must still
+    hear a state, because the SITL's re-sent steps make the onboard process republish it."""
+    from rhtl.onboard_messages import OnboardState
+
+    mav_port = free_udp_port()
+    endpoint = loopback_locator(free_tcp_port())
+    planner_endpoint = loopback_locator(free_tcp_port())  # where the onboard meets "us"
+    session = open_session(listen=[planner_endpoint], connect=[endpoint])
+    sitl = subprocess.Popen(
+        _rhtl(
+            "sitl",
+            str(PAPER),
+            "--lockstep",
+            "--lockstep-join",
+            "--speed",
+            "max",
+            "--gcs",
+            "none",
+            "--zenoh-listen",
+            endpoint,
+            "--mavlink",
+            f"udpout:127.0.0.1:{mav_port}",
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    vision = subprocess.Popen(
+        _rhtl(
+            "vision",
+            str(PAPER),
+            "--zenoh-connect",
+            endpoint,
+            "--zenoh-connect",
+            planner_endpoint,
+            "--lockstep",
+        ),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    onboard = subprocess.Popen(
+        _rhtl(
+            "onboard",
+            str(PAPER),
+            "--autopilot",
+            f"udpin://127.0.0.1:{mav_port}",
+            "--zenoh-connect",
+            endpoint,
+            "--zenoh-connect",
+            planner_endpoint,
+            "--sim-clock",
+            "--lockstep",
+            "--startup-timeout-s",
+            "30",
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert onboard.stdout is not None
+        line = onboard.stdout.readline()
+        assert json.loads(line)["event"] == "ready", line or onboard.stderr.read()
+        acks: list[LockstepAck] = []
+        ack_sub = session.declare_subscriber(
+            keys.lockstep_ack(), lambda s: acks.append(LockstepAck.from_bytes(s.payload.to_bytes()))
+        )
+        deadline = time.monotonic() + 20
+        while not any(a.awaiting_seq == 0 for a in acks) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert any(a.awaiting_seq == 0 for a in acks), (acks[-5:], len(acks))
+        held_at = acks[-1].done_t_s
+        time.sleep(0.5)  # the world is held: no tick moves on without the planner
+        assert acks[-1].done_t_s == held_at
+        ack_sub.undeclare()
+        states: list[OnboardState] = []
+        session.declare_subscriber(
+            keys.onboard_state(),
+            lambda s: states.append(OnboardState.from_bytes(s.payload.to_bytes())),
+        )  # the late planner
+        deadline = time.monotonic() + 5
+        while not states and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert states, "no onboard state for a planner that subscribed while the world waited"
+        assert states[-1].acked_seq == 0 and states[-1].t_s == pytest.approx(held_at, abs=0.01)
+    finally:
+        session.close()
+        for p in (onboard, vision, sitl):
+            if p.poll() is None:
+                p.terminate()
+            try:
+                p.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.communicate()
