@@ -62,6 +62,14 @@ def _window(text: str) -> tuple[float, float]:
     return (a, b)
 
 
+def _vector3(text: str) -> tuple[float, float, float]:
+    try:
+        e, n, u = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected E,N,U in metres, got {text!r}") from None
+    return (e, n, u)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="rhtl sitl",
@@ -169,6 +177,22 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="T0:T1",
         help="no mocap in [T0, T1) s (repeatable)",
     )
+    p.add_argument(
+        "--mocap-jump",
+        type=_window,
+        action="append",
+        default=[],
+        metavar="T0:T1",
+        help="poses captured in [T0, T1) s offset by --mocap-jump-m (a tracker swapping "
+        "rigid bodies; repeatable)",
+    )
+    p.add_argument(
+        "--mocap-jump-m",
+        type=_vector3,
+        default=(2.0, 0.0, 0.0),
+        metavar="E,N,U",
+        help="the offset of --mocap-jump in metres, ENU (default 2,0,0)",
+    )
     p.add_argument("--camera-drop-rate", type=float, default=0.0)
     return p
 
@@ -193,6 +217,8 @@ def main(argv: list[str]) -> int:
             mavlink_out_latency_s=args.mavlink_latency_out_ms / 1e3,
             mocap_dropout_rate=args.mocap_dropout_rate,
             mocap_dropout_windows_s=tuple(args.mocap_dropout),
+            mocap_jump_windows_s=tuple(args.mocap_jump),
+            mocap_jump_enu_m=args.mocap_jump_m,
             camera_drop_rate=args.camera_drop_rate,
         )
         mocap = MocapConfig(

@@ -1,5 +1,5 @@
-"""Fault injection: MAVLink loss and latency per direction, motion-capture dropouts,
-camera frame drops.
+"""Fault injection: MAVLink loss and latency per direction, motion-capture dropouts and
+jumps, camera frame drops.
 
 Design decisions:
 
@@ -11,11 +11,16 @@ Design decisions:
 * Latency is on the simulated clock, like everything else in the SITL, so it scales with
   ``--speed`` as the rest of the world does.
 * Random draws come from the generator the SITL seeds, so a run is reproducible.
+* A motion-capture *jump* (``mocap_jump_windows_s``) adds ``mocap_jump_enu_m`` to every
+  sample captured in the window, from the one legitimate publisher: what a tracker does
+  when it swaps two rigid bodies or relabels markers. It is the fault a consumer can only
+  catch by plausibility (the step implies a speed no vehicle flies), not by authentication.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 from dataclasses import dataclass
 from typing import Any
@@ -33,6 +38,8 @@ class FaultConfig:
     mocap_dropout_windows_s: tuple[
         tuple[float, float], ...
     ] = ()  # [t0, t1) of sim time with no mocap
+    mocap_jump_windows_s: tuple[tuple[float, float], ...] = ()  # [t0, t1): poses offset
+    mocap_jump_enu_m: tuple[float, float, float] = (2.0, 0.0, 0.0)  # ... by this much
     camera_drop_rate: float = 0.0  # probability of losing each camera frame
 
     def __post_init__(self) -> None:
@@ -50,11 +57,17 @@ class FaultConfig:
                 raise ValueError(
                     f"fault {name}: expected a latency >= 0, got {getattr(self, name)}"
                 )
-        for w in self.mocap_dropout_windows_s:
-            if len(w) != 2 or w[1] < w[0]:
-                raise ValueError(
-                    f"fault mocap_dropout_windows_s: expected [t0, t1] with t1 >= t0, got {w}"
-                )
+        for name in ("mocap_dropout_windows_s", "mocap_jump_windows_s"):
+            for w in getattr(self, name):
+                if len(w) != 2 or not all(math.isfinite(x) for x in w) or w[1] < w[0]:
+                    raise ValueError(
+                        f"fault {name}: expected [t0, t1] with t1 >= t0, got {list(w)}"
+                    )
+        j = self.mocap_jump_enu_m
+        if len(j) != 3 or not all(math.isfinite(x) and abs(x) <= 1e3 for x in j):
+            raise ValueError(
+                f"fault mocap_jump_enu_m: expected [east, north, up] in metres, got {list(j)}"
+            )
 
     def replace(self, **changes: Any) -> FaultConfig:
         """A copy with ``changes``; unknown names raise ValueError."""
@@ -64,15 +77,18 @@ class FaultConfig:
                 raise ValueError(
                     f"unknown fault {k!r} (expected one of: {', '.join(sorted(known))})"
                 )
-        if "mocap_dropout_windows_s" in changes:
-            changes["mocap_dropout_windows_s"] = tuple(
-                tuple(float(x) for x in w) for w in changes["mocap_dropout_windows_s"]
-            )
+        for name in ("mocap_dropout_windows_s", "mocap_jump_windows_s"):
+            if name in changes:
+                changes[name] = tuple(tuple(float(x) for x in w) for w in changes[name])
+        if "mocap_jump_enu_m" in changes:
+            changes["mocap_jump_enu_m"] = tuple(float(x) for x in changes["mocap_jump_enu_m"])
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        d["mocap_dropout_windows_s"] = [list(w) for w in self.mocap_dropout_windows_s]
+        for name in ("mocap_dropout_windows_s", "mocap_jump_windows_s"):
+            d[name] = [list(w) for w in getattr(self, name)]
+        d["mocap_jump_enu_m"] = list(self.mocap_jump_enu_m)
         return d
 
 
@@ -85,6 +101,7 @@ class FaultInjector:
             "mavlink_in_dropped": 0,
             "mavlink_out_dropped": 0,
             "mocap_dropped": 0,
+            "mocap_jumped": 0,
             "camera_dropped": 0,
         }
 
@@ -122,6 +139,14 @@ class FaultInjector:
         if dropped:
             self.counts["mocap_dropped"] += 1
         return dropped
+
+    def mocap_jump_enu_m(self, t_s: float) -> tuple[float, float, float] | None:
+        """The offset of a sample captured at ``t_s``, or None (no jump then)."""
+        c = self._config
+        if not any(t0 <= t_s < t1 for t0, t1 in c.mocap_jump_windows_s):
+            return None
+        self.counts["mocap_jumped"] += 1
+        return c.mocap_jump_enu_m
 
     def drop_camera_frame(self) -> bool:
         dropped = self._draw(self._config.camera_drop_rate)

@@ -11,7 +11,8 @@ Design decisions:
 * Frame: ENU world (the grid frame of the mission), body FLU, quaternion (w, x, y, z) —
   exactly :class:`rhtl.messages.MocapPose`, the same message the real Optitrack bridge sends.
 * Dropouts come from :class:`sitl.faults.FaultInjector`: a dropped sample is never sent and
-  its sequence number is skipped, so consumers can count the gap.
+  its sequence number is skipped, so consumers can count the gap. So do jumps: a sample
+  captured in a jump window is offset (a tracker that swapped rigid bodies).
 """
 
 from __future__ import annotations
@@ -87,6 +88,9 @@ class MocapSystem:
         pos = state.pos_enu_m
         if c.pos_noise_m > 0:
             pos = pos + c.pos_noise_m * noise[:3]
+        jump = self._faults.mocap_jump_enu_m(t_s)
+        if jump is not None:
+            pos = pos + np.asarray(jump)
         q = tuple(float(x) for x in state.q_enu_flu_wxyz)
         if c.att_noise_rad > 0:
             rv = c.att_noise_rad * noise[3:]

@@ -71,6 +71,7 @@ class Row:
     outcome: str  # flying | landed | emergency
     safe_kind: str | None  # the failsafe that is the safe action, None when none is due
     allowed: frozenset[str] = frozenset()  # further failsafe kinds that may appear
+    reason_has: str | None = None  # what the reason must say (which check caught it)
 
 
 # ----------------------------------------------------------------------------- rows
@@ -107,6 +108,17 @@ def _mocap_dropout(seconds: float) -> Callable[[Rig], None]:
         r.fi.hold(seconds + 3.0)
 
     return run
+
+
+def _mocap_jump(r: Rig) -> None:
+    """The tracker swaps rigid bodies: from the one locked publisher, every pose 2 m east
+    for 0.5 s. Authentication cannot see it; plausibility must (240 m/s between samples)."""
+    r.fi.hold(0.5)
+    t = r.clock.now_s() + 0.2
+    r.faults(mocap_jump_windows_s=[[t, t + 0.5]], mocap_jump_enu_m=[2.0, 0.0, 0.0])
+    r.clock.sleep_until(t)
+    r.mark()
+    r.fi.hold(2.0)
 
 
 def _udp_strangers(r: Rig) -> None:
@@ -252,8 +264,10 @@ ROWS: tuple[Row, ...] = (
     Row("new_udp_senders_mid_flight", _udp_strangers, "flying", None, frozenset({"mocap_stale"})),
     Row("udp_flood_10k_per_s", _udp_flood, "flying", None, frozenset({"mocap_stale"})),
     Row("nan_and_garbage_on_every_key", _garbage_on_every_key, "flying", None, frozenset({"mocap_stale"})),
-    Row("absurd_pose_values", _absurd_pose, "landed", "mocap_fault", frozenset({"mocap_stale"})),
-    Row("second_pose_publisher", _forged_pose_stream, "landed", "mocap_fault", frozenset({"mocap_stale"})),
+    Row("absurd_pose_values", _absurd_pose, "landed", "mocap_fault", frozenset({"mocap_stale"}), reason_has="publisher"),
+    Row("mocap_jump_2m", _mocap_jump, "landed", "mocap_fault", frozenset({"mocap_stale"}),
+        reason_has="motion capture fault: too_fast"),
+    Row("second_pose_publisher", _forged_pose_stream, "landed", "mocap_fault", frozenset({"mocap_stale"}), reason_has="publisher"),
 )  # fmt: skip
 BY_NAME = {r.name: r for r in ROWS}
 
@@ -336,3 +350,5 @@ def check_row(row: Row, res: dict[str, Any]) -> None:
         assert row.safe_kind in kinds, json.dumps(res)
     unexpected = kinds - row.allowed - ({row.safe_kind} if row.safe_kind else set())
     assert not unexpected, json.dumps(res)
+    if row.reason_has is not None:
+        assert row.reason_has in (res["reason"] or ""), json.dumps(res)
