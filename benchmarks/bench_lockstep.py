@@ -50,6 +50,14 @@ def one_run(mission: Path, lockstep: bool, seed: int, out: Path) -> dict:
     }
 
 
+def _first_difference(a: list, b: list) -> dict:
+    """Where two setpoint tracks part: the index and both entries (or the lengths)."""
+    i = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), None)
+    if i is None:
+        return {"lengths": [len(a), len(b)]}
+    return {"index": i, "of": len(a), "a": list(a[i]), "b": list(b[i])}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=1)
@@ -74,6 +82,9 @@ def main() -> int:
         result["lockstep_differences"] = [differences(prints[0], p) for p in prints[1:]]
         result["lockstep_summaries_equal"] = all(x == summaries[0] for x in summaries)
         result["lockstep_setpoints_equal"] = all(x == tracks[0] for x in tracks)
+        result["lockstep_setpoint_differences"] = [
+            _first_difference(tracks[0], t) for t in tracks[1:] if t != tracks[0]
+        ]
         result["lockstep_setpoints"] = len(tracks[0]) if tracks else 0
     lw = sum(r["wall_s"] for r in result["lockstep"]) / args.runs
     fw = sum(r["wall_s"] for r in result["free"]) / args.runs

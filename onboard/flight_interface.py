@@ -265,6 +265,14 @@ class FlightInterface:
         # and the landing waits on the clock (the world steps only while its script sleeps)
         self.lockstep = False
         self.on_handover: Callable[[], None] | None = None  # take-off: the loop has control
+        # --lockstep: a move taken while the loop's setpoint of this tick is still owed
+        # leaves that setpoint to the move before it (_slot_move) and sends its own first
+        # setpoint right after it (_first_after_slot), so a tick where a decision lands
+        # always carries [the slot's setpoint, the move's first], whichever thread ran
+        # first (measured: 2 of 6 paper runs had the two in the other order)
+        self._slot_served_due_s: float | None = None
+        self._slot_move: _Move | None = None
+        self._first_after_slot = False
         # one setpoint at a time, from the loop, a new move (decision -> setpoint without
         # waiting for the next tick) or a new pose (setpoint_on_pose)
         self._step_lock = threading.Lock()
@@ -430,17 +438,37 @@ class FlightInterface:
         if self.safety.state == State.HOLDING:
             self.safety.transition(State.FLYING, now, f"planner target {list(target)}")
         cr, tr = self._rect(cur), self._rect(target)
-        with self._cond:
-            self._move = _Move(
-                cur, target, CellTransitionField(cr, tr, self.field_params),
-                ArrivalDetector(tr, self.arrival_params), (cr, tr) if cr != tr else (tr,), now,
-                seq=seq,
-            )  # fmt: skip
-        self._step_now()
+        move = _Move(
+            cur, target, CellTransitionField(cr, tr, self.field_params),
+            ArrivalDetector(tr, self.arrival_params), (cr, tr) if cr != tr else (tr,), now,
+            seq=seq,
+        )  # fmt: skip
+        if self._set_move_after_owed_slot(move, now):
+            pass  # the loop sends the slot's setpoint, then this move's first
+        else:
+            self._step_now()
         if self.on_schedule is not None:  # --lockstep: the answer may say the move is taken
             self.on_schedule()
         if command_mono_s is not None:
             self._rec.decision_ms.append((time.monotonic() - command_mono_s) * 1000.0)
+
+    def _set_move_after_owed_slot(self, move: _Move, now_s: float) -> bool:
+        """Make ``move`` the move under way. True (``--lockstep`` only) when the loop's
+        setpoint due at this tick has not gone out yet: the loop then sends it for the
+        previous move and this move's first setpoint after it; False: send it now."""
+        if not self.lockstep:
+            with self._cond:
+                self._move = move
+            return False
+        with self._step_lock:
+            due = self.setpoint_due_s
+            owed = due is not None and due <= now_s and self._slot_served_due_s != due
+            with self._cond:
+                previous, self._move = self._move, move
+            if owed:
+                self._slot_move = previous if self._slot_move is None else self._slot_move
+                self._first_after_slot = True
+            return owed
 
     @property
     def awaiting_seq(self) -> int:
@@ -568,7 +596,7 @@ class FlightInterface:
                             and last is not None
                             and self.clock.now_s() - last < 0.75 * self.period_s
                         )
-                        if not fresh and not self._stop_loop.is_set() and not self._step():
+                        if not fresh and not self._stop_loop.is_set() and not self._slot_step():
                             return
                 except (ClockClosed, ClockStalled, BackendError):
                     raise
@@ -592,6 +620,18 @@ class FlightInterface:
             self._loop_failed("loop_died", f"setpoint loop: {type(exc).__name__}: {exc}")
         finally:
             self._schedule(None)
+
+    def _slot_step(self) -> bool:
+        """The loop's setpoint of this tick (caller holds the step lock), then, if a move
+        was taken while it was owed, that move's first setpoint (see
+        :meth:`_set_move_after_owed_slot`). False when the loop must end."""
+        previous, self._slot_move = self._slot_move, None
+        ok = self._step(move=previous)
+        self._slot_served_due_s = self.setpoint_due_s
+        if ok and self._first_after_slot:
+            self._first_after_slot = False
+            ok = self._step(scheduled=False)
+        return ok
 
     def _schedule(self, due_s: float | None) -> None:
         """The loop's next setpoint is due at ``due_s`` (None: the loop has stopped)."""
@@ -700,9 +740,10 @@ class FlightInterface:
         )  # fmt: skip
         return scale
 
-    def _step(self, scheduled: bool = True) -> bool:
+    def _step(self, scheduled: bool = True, move: _Move | None = None) -> bool:
         """One setpoint. False when the loop must end (abort). ``scheduled``: sent on the
-        loop's tick (setpoint_on_pose makes every setpoint count as one)."""
+        loop's tick (setpoint_on_pose makes every setpoint count as one); ``move``: fly
+        this one rather than the move under way (the slot owed before a new move)."""
         t = self.clock.now_s()
         step_wall = time.monotonic()
         pose, pose_clock, pose_wall = self._pose_sample()
@@ -714,8 +755,9 @@ class FlightInterface:
         ]
         link_age = None if not heard else max(0.0, t - max(heard))
         mocap_age = self._mocap_age(t, pose, pose_clock)
-        with self._cond:
-            move = self._move
+        if move is None:
+            with self._cond:
+                move = self._move
         planner_age = (
             t - self._planner_t_s if move is not None and move.reached is not None else None
         )
@@ -784,6 +826,7 @@ class FlightInterface:
             if (
                 move.arrival is not None
                 and move.reached is None
+                and move is self._move  # not the slot of a move already replaced
                 and move.arrival.update(t, p, speed)
             ):
                 with self._cond:

@@ -208,3 +208,50 @@ def test_no_fault_on_a_quiet_flight() -> None:
     fi.land()
     assert _kinds(fi) == [] and fi.state == State.DISARMED
     assert dataclasses.asdict(fi.latency_limits)["slow_above_s"] == 0.1
+
+
+class _RecordingAutopilot(FakeAutopilot):
+    def __init__(self, clock: WallClock) -> None:
+        super().__init__(clock)
+        self.sent: list[tuple[float, float, float]] = []
+
+    def set_velocity(self, vel_ned_mps: Any, yaw_ned_rad: float) -> None:
+        super().set_velocity(vel_ned_mps, yaw_ned_rad)
+        self.sent.append(tuple(vel_ned_mps))
+
+
+@pytest.mark.parametrize("command_first", [True, False])
+def test_lockstep_a_tick_with_a_decision_sends_the_slot_then_the_move(command_first: bool) -> None:
+    """``--lockstep``: the setpoint loop's setpoint owed at a tick and a move taken at that
+    tick come from two threads; whichever runs first, the tick carries the hold (the move
+    before) and then the new move's first setpoint. Before, the order followed the race
+    (2 of 6 paper runs differed from the rest at one decision)."""
+    clock = WallClock()
+    ap = _RecordingAutopilot(clock)
+    fi = FlightInterface(
+        ap, GRID, 1.0, clock, Poses(clock), forward_mocap=False, move_timeout_s=5.0
+    )
+    fi.take_off()
+    fi.hold(0.1)
+    loop = fi._loop_thread
+    assert loop is not None
+    fi._stop_loop.set()  # the test is the loop from here: it decides who goes first
+    loop.join(2.0)
+    fi._stop_loop.clear()
+    fi.lockstep = True
+    fi.setpoint_due_s = clock.now_s() - 0.001  # the slot of this tick is due, not sent
+    n = len(ap.sent)
+    if command_first:
+        fi.start_move((2, 1))
+        assert len(ap.sent) == n  # left to the loop: the slot goes out first
+        with fi._step_lock:
+            assert fi._slot_step()
+    else:
+        with fi._step_lock:
+            assert fi._slot_step()
+        fi.start_move((2, 1))
+    (hold_n, hold_e, _), (move_n, move_e, _) = ap.sent[n:]
+    assert math.hypot(hold_n, hold_e) < 0.05  # at the centre of (1, 1): holding
+    assert move_e > 0.2 and abs(move_n) < 0.05  # towards (2, 1), east
+    fi._stop_loop.set()
+    fi.land()
