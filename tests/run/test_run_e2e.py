@@ -212,8 +212,10 @@ def test_a_lost_onboard_process_stops_the_planner(tmp_path: Path) -> None:
             proc.kill()
     assert proc.returncode == 1, err[-2000:]
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["status"] == "failed"
-    assert "flight interface lost" in summary["reason"] and "onboard" in summary["reason"]
+    assert summary["status"] == "failed" and summary["end"] == "child_exited", summary
+    # named by the child watch, whichever side noticed first (the client's "flight interface
+    # lost", or a flight aborted because the onboard state stopped: both seen, under load)
+    assert "onboard exited unexpectedly with status -9" in summary["reason"], summary["reason"]
     assert _children_gone(run_dir) == []
 
 
