@@ -63,7 +63,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from rhtl.errors import RhtlError
-from rhtl.messages import MAX_TIME_S, WIRE_VERSION, MessageError
+from rhtl.messages import MAX_TIME_S, WIRE_VERSION, MessageError, unpack_message
 
 PARTICIPANTS = ("onboard", "vision", "planner")
 _ACK = struct.Struct("<4sBxxxddq")
@@ -104,13 +104,9 @@ class LockstepAck:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> LockstepAck:
-        if len(data) != _ACK.size:
-            raise MessageError(f"lockstep ack: {len(data)} bytes, expected {_ACK.size}")
-        magic, version, done, due, awaiting = _ACK.unpack(data)
-        _check_header("lockstep ack", magic, b"RLCK", version)
-        for name, v in (("done_t_s", done), ("next_due_s", due)):
-            if not math.isfinite(v) or not 0.0 <= v <= MAX_TIME_S:
-                raise MessageError(f"lockstep ack: {name} = {v!r}, expected [0, {MAX_TIME_S:g}]")
+        _, _, done, due, awaiting = unpack_message(_ACK, b"RLCK", data, "lockstep ack")
+        _check_time("lockstep ack", "done_t_s", done)
+        _check_time("lockstep ack", "next_due_s", due)
         _check_seq("lockstep ack", "awaiting_seq", awaiting, -1)
         return cls(done_t_s=done, next_due_s=due, awaiting_seq=awaiting)
 
@@ -129,10 +125,7 @@ class PlannerAck:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> PlannerAck:
-        if len(data) != _PLANNER_ACK.size:
-            raise MessageError(f"planner ack: {len(data)} bytes, expected {_PLANNER_ACK.size}")
-        magic, version, frame_seq, command_seq = _PLANNER_ACK.unpack(data)
-        _check_header("planner ack", magic, b"RLPA", version)
+        _, _, frame_seq, command_seq = unpack_message(_PLANNER_ACK, b"RLPA", data, "planner ack")
         _check_seq("planner ack", "frame_seq", frame_seq, -1)
         _check_seq("planner ack", "command_seq", command_seq, 0)
         return cls(frame_seq=frame_seq, command_seq=command_seq)
@@ -155,22 +148,16 @@ class StepTick:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> StepTick:
-        if len(data) != _STEP.size:
-            raise MessageError(f"step tick: {len(data)} bytes, expected {_STEP.size}")
-        magic, version, t_s, pose_seq, frame_seq = _STEP.unpack(data)
-        _check_header("step tick", magic, b"RLST", version)
-        if not math.isfinite(t_s) or not 0.0 <= t_s <= MAX_TIME_S:
-            raise MessageError(f"step tick: t_s = {t_s!r}, expected [0, {MAX_TIME_S:g}]")
+        _, _, t_s, pose_seq, frame_seq = unpack_message(_STEP, b"RLST", data, "step tick")
+        _check_time("step tick", "t_s", t_s)
         _check_seq("step tick", "pose_seq", pose_seq, -1)
         _check_seq("step tick", "frame_seq", frame_seq, -1)
         return cls(t_s=t_s, pose_seq=pose_seq, frame_seq=frame_seq)
 
 
-def _check_header(what: str, magic: bytes, expected: bytes, version: int) -> None:
-    if magic != expected:
-        raise MessageError(f"{what}: magic {magic!r}, expected {expected!r}")
-    if version != WIRE_VERSION:
-        raise MessageError(f"{what}: version {version}, expected {WIRE_VERSION}")
+def _check_time(what: str, name: str, v: float) -> None:
+    if not math.isfinite(v) or not 0.0 <= v <= MAX_TIME_S:
+        raise MessageError(f"{what}: {name} = {v!r}, expected [0, {MAX_TIME_S:g}]")
 
 
 def _check_seq(what: str, name: str, v: int, lowest: int) -> None:

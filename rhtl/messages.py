@@ -72,9 +72,11 @@ MAX_LABEL_CHARS = 64
 MAX_SEQ = 2**63
 
 
-def _unpack(
+def unpack_message(
     fmt: struct.Struct, magic: bytes, data: bytes, what: str, exact: bool = True
 ) -> tuple[Any, ...]:
+    """The fields of a binary message (``magic`` and version first), or :class:`MessageError`
+    for the wrong length (``exact``: exactly ``fmt.size``; else at least), magic or version."""
     n = len(data)
     if n < fmt.size or (exact and n != fmt.size) or bytes(data[:4]) != magic:
         raise MessageError(f"not a {what} message ({n} bytes, expected {fmt.size})")
@@ -115,7 +117,7 @@ class MocapPose:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> MocapPose:
-        _, _, seq, t, px, py, pz, qw, qx, qy, qz = _unpack(_POSE, b"RPOS", data, "pose")
+        _, _, seq, t, px, py, pz, qw, qx, qy, qz = unpack_message(_POSE, b"RPOS", data, "pose")
         _time(t, "pose t_s")
         for name, v in (("x", px), ("y", py), ("z", pz)):
             _finite(v, f"pose pos_enu_m.{name}", MAX_POS_M)
@@ -147,7 +149,7 @@ class ClockTick:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> ClockTick:
-        _, _, t, speed = _unpack(_CLOCK, b"RCLK", data, "clock")
+        _, _, t, speed = unpack_message(_CLOCK, b"RCLK", data, "clock")
         if not math.isfinite(t) or not 0.0 <= t <= MAX_TIME_S:
             raise MessageError(f"clock t_s = {t!r}: expected a finite time in [0, {MAX_TIME_S:g}]")
         if not math.isfinite(speed) or not 0.0 <= speed <= MAX_SPEED_FACTOR:
@@ -198,7 +200,7 @@ class CameraFrame:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> CameraFrame:
-        _, _, seq, t, w, h, fx, fy, cx, cy = _unpack(
+        _, _, seq, t, w, h, fx, fy, cx, cy = unpack_message(
             _FRAME, b"RFRM", data, "camera frame", exact=False
         )
         _time(t, "camera frame t_s")

@@ -56,7 +56,7 @@ from pymavlink.dialects.v20 import ardupilotmega, common
 from rhtl import keys
 from rhtl.clock import ManualClock
 from rhtl.lockstep import LockstepAck, PlannerAck, StepBarrier, StepTick
-from rhtl.messages import CameraFrame, ClockTick, MessageError, MocapPose, Observation
+from rhtl.messages import CameraFrame, ClockTick, MocapPose, Observation, decode_sample
 from rhtl.mission import Mission
 from rhtl.publisher_lock import put_with_source
 from sitl.ardupilot_dialect import ArduPilotDialect
@@ -251,26 +251,21 @@ class Simulation:
     # ------------------------------------------------------------------ lockstep
     def _on_ack(self, sample: zenoh.Sample) -> None:
         assert self.barrier is not None
-        try:
-            self.barrier.onboard_ack(LockstepAck.from_bytes(sample.payload.to_bytes()))
-        except MessageError as exc:
-            log.warning("lockstep: bad ack: %s", exc)
+        ack = decode_sample(sample, LockstepAck.from_bytes, "lockstep ack", log)
+        if ack is not None:
+            self.barrier.onboard_ack(ack)
 
     def _on_planner_ack(self, sample: zenoh.Sample) -> None:
         assert self.barrier is not None
-        try:
-            self.barrier.planner_answered(PlannerAck.from_bytes(sample.payload.to_bytes()))
-        except MessageError as exc:
-            log.warning("lockstep: bad planner ack: %s", exc)
+        ack = decode_sample(sample, PlannerAck.from_bytes, "lockstep planner ack", log)
+        if ack is not None:
+            self.barrier.planner_answered(ack)
 
     def _on_observation(self, sample: zenoh.Sample) -> None:
         assert self.barrier is not None
-        try:
-            obs = Observation.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.warning("lockstep: bad observation: %s", exc)
-            return
-        self.barrier.vision_observed(obs.frame_seq)
+        obs = decode_sample(sample, Observation.from_bytes, "lockstep observation", log)
+        if obs is not None:
+            self.barrier.vision_observed(obs.frame_seq)
 
     def wait_lockstep(self, stop: threading.Event) -> None:
         """Under ``lockstep``: wait until this step has been answered (raises

@@ -37,7 +37,7 @@ import zenoh
 from rhtl import keys
 from rhtl.camera_model import CameraModel
 from rhtl.lockstep import StepTick
-from rhtl.messages import CameraFrame, MessageError, MocapPose, Observation
+from rhtl.messages import CameraFrame, MessageError, MocapPose, Observation, decode_sample
 from rhtl.mission import Mission
 from rhtl.publisher_lock import PublisherLock
 from vision.classifier import CellClassifier, ClassifierParams
@@ -198,12 +198,8 @@ class VisionProcess:
                 self._cond.notify_all()
 
     def _on_step(self, sample: zenoh.Sample) -> None:
-        try:
-            step = StepTick.from_bytes(sample.payload.to_bytes())
-        except MessageError as exc:
-            log.warning("ignoring bad step message: %s", exc)
-            return
-        if step.frame_seq < 0:
+        step = decode_sample(sample, StepTick.from_bytes, "step tick", log)
+        if step is None or step.frame_seq < 0:
             return
         with self._cond:  # the step that published the frame comes first: keep its pose
             self._frame_pose_seq.setdefault(step.frame_seq, step.pose_seq)
