@@ -443,10 +443,8 @@ class FlightInterface:
             ArrivalDetector(tr, self.arrival_params), (cr, tr) if cr != tr else (tr,), now,
             seq=seq,
         )  # fmt: skip
-        if self._set_move_after_owed_slot(move, now):
-            pass  # the loop sends the slot's setpoint, then this move's first
-        else:
-            self._step_now()
+        if not self._set_move_after_owed_slot(move, now):
+            self._step_now()  # (else the loop sends the slot's setpoint, then this move's)
         if self.on_schedule is not None:  # --lockstep: the answer may say the move is taken
             self.on_schedule()
         if command_mono_s is not None:

@@ -126,9 +126,9 @@ class LockstepResponder:
 
     # ------------------------------------------------------------------ the actor
     @contextlib.contextmanager
-    def actor(self) -> Iterator[None]:
-        """The calling thread runs a script the world waits for (see the module)."""
-        self.actor_pending()
+    def acting(self) -> Iterator[None]:
+        """The calling thread runs the script announced by :meth:`actor_pending` (see the
+        module): claimed on entry, done on exit, whatever it raised."""
         self.actor_claim()
         try:
             yield

@@ -63,6 +63,8 @@ class LockstepHooks(Protocol):
 
     def actor_done(self) -> None: ...
 
+    def acting(self) -> contextlib.AbstractContextManager[None]: ...
+
     def poke(self) -> None: ...
 
 
@@ -242,14 +244,13 @@ class OnboardServer:
             self._pub_arrival.put(Arrival(cmd.seq, reached.cell, reached.t_s).to_bytes())
             self._publish_state()
 
+    def _script(self) -> contextlib.AbstractContextManager[None]:
+        """Around the take-off and the landing: ``--lockstep`` waits for them as its actor."""
+        return contextlib.nullcontext() if self.lockstep is None else self.lockstep.acting()
+
     def _take_off(self, seq: int) -> Any:
-        if self.lockstep is None:
+        with self._script():
             return self.fi.take_off(self.preflight, seq=seq)
-        self.lockstep.actor_claim()
-        try:
-            return self.fi.take_off(self.preflight, seq=seq)
-        finally:
-            self.lockstep.actor_done()
 
     def awaiting_seq(self) -> int:
         """``--lockstep``: the vehicle waits for a planner command newer than this one (0:
@@ -273,14 +274,8 @@ class OnboardServer:
             self._landing.start()
 
     def _land_script(self) -> None:
-        if self.lockstep is None:
+        with self._script():
             self.fi.land()
-            return
-        self.lockstep.actor_claim()
-        try:
-            self.fi.land()
-        finally:
-            self.lockstep.actor_done()
 
     # ------------------------------------------------------------------ state and watchdog
     def _publish(self) -> None:

@@ -92,6 +92,10 @@ class FaultConfig:
         return d
 
 
+def _in_windows(t_s: float, windows: tuple[tuple[float, float], ...]) -> bool:
+    return any(t0 <= t_s < t1 for t0, t1 in windows)
+
+
 class FaultInjector:
     def __init__(self, config: FaultConfig, rng: np.random.Generator) -> None:
         self._config = config
@@ -133,9 +137,7 @@ class FaultInjector:
 
     def drop_mocap(self, t_s: float) -> bool:
         c = self._config
-        dropped = any(t0 <= t_s < t1 for t0, t1 in c.mocap_dropout_windows_s) or self._draw(
-            c.mocap_dropout_rate
-        )
+        dropped = _in_windows(t_s, c.mocap_dropout_windows_s) or self._draw(c.mocap_dropout_rate)
         if dropped:
             self.counts["mocap_dropped"] += 1
         return dropped
@@ -143,7 +145,7 @@ class FaultInjector:
     def mocap_jump_enu_m(self, t_s: float) -> tuple[float, float, float] | None:
         """The offset of a sample captured at ``t_s``, or None (no jump then)."""
         c = self._config
-        if not any(t0 <= t_s < t1 for t0, t1 in c.mocap_jump_windows_s):
+        if not _in_windows(t_s, c.mocap_jump_windows_s):
             return None
         self.counts["mocap_jumped"] += 1
         return c.mocap_jump_enu_m
