@@ -140,28 +140,20 @@ def test_differences_catch_a_planted_change(quiet_run: Path) -> None:
     assert differences(a, b) == ["decision_sequence: first at [10]"]
 
 
-def _sitl(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], str]:
-    zport = free_tcp_port()
-    endpoint = loopback_locator(zport)
-    proc = subprocess.Popen(
-        _rhtl(
-            "sitl",
-            str(PAPER),
-            "--lockstep",
-            "--speed",
-            "max",
-            "--gcs",
-            "none",
-            "--zenoh-listen",
-            endpoint,
-            "--mavlink",
-            f"udpout:127.0.0.1:{free_udp_port()}",
-            *extra,
-        ),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+def _start(*args: str, stdout: int = subprocess.PIPE) -> subprocess.Popen[str]:
+    return subprocess.Popen(_rhtl(*args), stdout=stdout, stderr=subprocess.PIPE, text=True)
+
+
+def _sitl(
+    tmp_path: Path, *extra: str, mav_port: int | None = None
+) -> tuple[subprocess.Popen[str], str]:
+    """``rhtl sitl --lockstep`` at ``--speed max`` on a fresh zenoh endpoint (returned),
+    sending MAVLink to ``mav_port`` (a free one if None)."""
+    endpoint = loopback_locator(free_tcp_port())
+    port = free_udp_port() if mav_port is None else mav_port
+    proc = _start("sitl", str(PAPER), "--lockstep", "--speed", "max", "--gcs", "none",
+                  "--zenoh-listen", endpoint, "--mavlink", f"udpout:127.0.0.1:{port}",
+                  *extra)  # fmt: skip
     return proc, endpoint
 
 
@@ -208,61 +200,14 @@ def test_a_planner_that_subscribes_after_the_world_stopped_still_hears_the_onboa
     from rhtl.onboard_messages import OnboardState
 
     mav_port = free_udp_port()
-    endpoint = loopback_locator(free_tcp_port())
+    sitl, endpoint = _sitl(tmp_path, "--lockstep-join", mav_port=mav_port)
     planner_endpoint = loopback_locator(free_tcp_port())  # where the onboard meets "us"
     session = open_session(listen=[planner_endpoint], connect=[endpoint])
-    sitl = subprocess.Popen(
-        _rhtl(
-            "sitl",
-            str(PAPER),
-            "--lockstep",
-            "--lockstep-join",
-            "--speed",
-            "max",
-            "--gcs",
-            "none",
-            "--zenoh-listen",
-            endpoint,
-            "--mavlink",
-            f"udpout:127.0.0.1:{mav_port}",
-        ),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    vision = subprocess.Popen(
-        _rhtl(
-            "vision",
-            str(PAPER),
-            "--zenoh-connect",
-            endpoint,
-            "--zenoh-connect",
-            planner_endpoint,
-            "--lockstep",
-        ),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    onboard = subprocess.Popen(
-        _rhtl(
-            "onboard",
-            str(PAPER),
-            "--autopilot",
-            f"udpin://127.0.0.1:{mav_port}",
-            "--zenoh-connect",
-            endpoint,
-            "--zenoh-connect",
-            planner_endpoint,
-            "--sim-clock",
-            "--lockstep",
-            "--startup-timeout-s",
-            "30",
-        ),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    vision = _start("vision", str(PAPER), "--zenoh-connect", endpoint, "--zenoh-connect",
+                    planner_endpoint, "--lockstep", stdout=subprocess.DEVNULL)  # fmt: skip
+    onboard = _start("onboard", str(PAPER), "--autopilot", f"udpin://127.0.0.1:{mav_port}",
+                     "--zenoh-connect", endpoint, "--zenoh-connect", planner_endpoint,
+                     "--sim-clock", "--lockstep", "--startup-timeout-s", "30")  # fmt: skip
     try:
         assert onboard.stdout is not None
         line = onboard.stdout.readline()
