@@ -19,7 +19,8 @@ import json
 import logging
 import sys
 import textwrap
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from typing import TextIO
 
 from ground_station.planner.automata import Buchi, Dfa
 from ground_station.planner.ltl import LtlSyntaxError, NotCoSafeError, parse, to_buchi, to_dfa
@@ -35,6 +36,7 @@ log = logging.getLogger(__name__)
 
 BAD_INPUT = 2
 FAILED = 1
+MAX_FORMULA_CHARS = 1 << 16  # a line of ``-`` input; /dev/zero must not be read to the end
 
 
 class _BadInput(Exception):
@@ -103,6 +105,21 @@ def _formatter(args: argparse.Namespace) -> Callable[[Buchi | Dfa, str], str]:
     return lambda a, text: to_never(a, formula=text).rstrip("\n")
 
 
+def formula_lines(stream: TextIO, limit: int) -> Iterator[str | None]:
+    """The lines of ``stream``, each read with at most ``limit + 1`` characters in memory;
+    a longer line is given as None (one output line for it, at once) and skipped to its end."""
+    while True:
+        line = stream.readline(limit + 1)
+        if not line:
+            return
+        if len(line) <= limit or line.endswith("\n"):
+            yield line
+            continue
+        yield None
+        while line and not line.endswith("\n"):  # the rest of the long line, in pieces
+            line = stream.readline(limit + 1)
+
+
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     if args.cosafe and args.translator != "builtin":
@@ -128,9 +145,11 @@ def main(argv: list[str]) -> int:
             return FAILED
         return 0
     status = 0
-    for raw in sys.stdin:
-        text = raw.strip()
+    for raw in formula_lines(sys.stdin, MAX_FORMULA_CHARS):
+        text = raw.strip() if raw is not None else "..."
         try:
+            if raw is None:
+                raise _BadInput(f"line longer than {MAX_FORMULA_CHARS} characters")
             if not text:  # keep line N of the output for line N of the input
                 raise _BadInput("empty formula")
             out = fmt(_translate(text, args), text)

@@ -35,7 +35,6 @@ Design decisions:
 from __future__ import annotations
 
 import dataclasses
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,12 +51,8 @@ from rhtl.mission import (
     _Parser,
 )
 from rhtl.mission_fields import kind, short
+from rhtl.mission_file import parse_toml, read_mission_text
 from rhtl.mocap_urls import MocapUrlError, parse_mocap_url
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["Fleet", "FleetVehicle", "load_fleet", "load_vehicle_mission", "parse_fleet"]
 
@@ -108,12 +103,7 @@ class Fleet:
 def load_fleet(path: str | Path) -> Fleet:
     """Read a fleet or single-vehicle mission file. Raises :class:`MissionError`."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MissionError(str(p), "", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionError(str(p), "", f"cannot read the file ({exc})") from None
+    text = read_mission_text(p)
     return parse_fleet(text, source=str(p), default_name=p.stem, base_dir=p.parent)
 
 
@@ -140,10 +130,7 @@ def parse_fleet(
     text: str, source: str = "<string>", default_name: str = "mission", base_dir: Path | None = None
 ) -> Fleet:
     """Validate fleet (or single-vehicle) mission TOML text. Raises :class:`MissionError`."""
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise MissionError(source, "", f"not valid TOML ({exc})") from None
+    doc = parse_toml(text, source)
     if "vehicles" not in doc:
         mission = _Parser(source, base_dir).mission(doc, default_name)
         only = FleetVehicle(name=DEFAULT_VEHICLE, index=0, mission=mission)

@@ -20,7 +20,6 @@ calibration file its ``[camera]`` names).
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,11 +39,11 @@ from rhtl.mission_fields import (
     kind,
     short,
 )
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # Python 3.10 (Ubuntu 22.04, ROS 2 Humble): the same parser from PyPI
-    import tomli as tomllib
+from rhtl.mission_file import (
+    parse_toml,
+    read_mission_text,
+    read_toml_file,
+)
 
 __all__ = [
     "PROPOSITION_RE",
@@ -191,29 +190,17 @@ def require_flight_triggers(mission: Mission) -> None:
 # ----------------------------------------------------------------------------- parsing
 
 
-MAX_MISSION_BYTES = 1 << 20  # a mission is a few kB; /dev/zero must not be read to the end
 MAX_GRID_SIDE = 100  # cells along an axis: the SITL renders and the planner products scale
 MAX_GRID_CELLS = 4096  # with the cell count (2000 x 2000 once ran at 2 % of real time)
 MAX_SENSING = 15  # window side, in cells
-MAX_NESTING = 8  # TOML tables and arrays inside each other
 
 
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file. Raises :class:`MissionError`."""
     p = Path(path)
-    try:
-        with open(p, "rb") as f:
-            raw = f.read(MAX_MISSION_BYTES + 1)
-        if len(raw) > MAX_MISSION_BYTES:
-            raise MissionError(
-                str(p), "", f"larger than {MAX_MISSION_BYTES} bytes: not a mission file"
-            )
-        text = raw.decode("utf-8")
-    except FileNotFoundError:
-        raise MissionError(str(p), "", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionError(str(p), "", f"cannot read the file ({exc})") from None
-    return parse_mission(text, source=str(p), default_name=p.stem, base_dir=p.parent)
+    return parse_mission(
+        read_mission_text(p), source=str(p), default_name=p.stem, base_dir=p.parent
+    )
 
 
 def parse_mission(
@@ -224,35 +211,8 @@ def parse_mission(
 ) -> Mission:
     """Validate mission TOML text; files it names (``[camera].calibration``) are relative to
     ``base_dir`` (default: the working directory). Raises :class:`MissionError`."""
-    if len(text) > MAX_MISSION_BYTES:
-        raise MissionError(source, "", f"larger than {MAX_MISSION_BYTES} bytes: not a mission")
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise MissionError(source, "", f"not valid TOML ({exc})") from None
-    except RecursionError:
-        raise MissionError(source, "", f"nested more than {MAX_NESTING} levels deep") from None
-    where = _too_deep(doc, MAX_NESTING)
-    if where is not None:
-        raise MissionError(source, where, f"nested more than {MAX_NESTING} levels deep")
+    doc = parse_toml(text, source)
     return _Parser(source, base_dir).mission(doc, default_name)
-
-
-def _too_deep(value: Any, budget: int, path: str = "") -> str | None:
-    """The path of the first value nested deeper than ``budget``, or None."""
-    if isinstance(value, dict):
-        items: Any = ((f"{path}.{k}" if path else str(k), v) for k, v in value.items())
-    elif isinstance(value, list):
-        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
-    else:
-        return None
-    if budget <= 0:
-        return path or "(top)"
-    for p, v in items:
-        found = _too_deep(v, budget - 1, p)
-        if found is not None:
-            return found
-    return None
 
 
 class _Parser(FieldReader):
@@ -315,13 +275,9 @@ class _Parser(FieldReader):
         if not path.is_absolute() and self.base_dir is not None:
             path = self.base_dir / path
         try:
-            other = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise self.fail("colors", f"{path}: no such file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise self.fail("colors", f"{path}: cannot read the file ({exc})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise self.fail("colors", f"{path}: not valid TOML ({exc})") from None
+            other = read_toml_file(path, what="colours file")
+        except MissionError as exc:
+            raise self.fail("colors", str(exc)) from None
         reader = FieldReader(str(path))
         reader.unknown_keys(other, {"colors"}, "")
         return reader, reader.table(other, "colors", "[colors]")

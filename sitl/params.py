@@ -32,7 +32,10 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from rhtl.mission_file import read_text_at_most
 from sitl.errors import SitlError
+
+MAX_PARAM_FILE_BYTES = 1 << 20  # a full PX4 parameter dump is tens of kB; /dev/zero is refused
 
 
 class ParamFileError(SitlError, ValueError):
@@ -208,7 +211,9 @@ def read_param_file(path: str | Path) -> list[tuple[str, int, str]]:
     """The numbered lines of a parameter file; raises :class:`ParamFileError`."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_text_at_most(p, MAX_PARAM_FILE_BYTES)
+    except UnicodeDecodeError as exc:
+        raise ParamFileError(f"--params {p}: not UTF-8 text ({exc.reason})") from None
     except OSError as exc:
         raise ParamFileError(f"--params {p}: cannot read ({exc.strerror or exc})") from None
     return [(str(p), i, line) for i, line in enumerate(text.splitlines(), start=1)]

@@ -43,6 +43,7 @@ from rhtl.grid import Cell
 from rhtl.messages import CameraFrame
 from rhtl.mission import Mission, MissionError, load_mission, require_camera
 from rhtl.mission_fields import FieldReader
+from rhtl.mission_file import read_toml_file
 from vision.errors import VisionError
 
 log = logging.getLogger(__name__)
@@ -71,28 +72,10 @@ class PosedFrame:
     name: str = ""
 
 
-def _toml() -> Any:
-    if sys.version_info >= (3, 11):
-        import tomllib
-
-        return tomllib
-    import tomli
-
-    return tomli
-
-
 def load_layout(path: Path, mission: Mission) -> dict[Cell, str]:
     """A ``[layout]`` table ``label = [[x, y], ...]``; raises :class:`MissionError`."""
-    toml = _toml()
     r = FieldReader(str(path))
-    try:
-        doc = toml.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise r.fail("", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise r.fail("", f"cannot read the file ({exc})") from None
-    except toml.TOMLDecodeError as exc:
-        raise r.fail("", f"not valid TOML ({exc})") from None
+    doc = read_toml_file(path, what="layout file")
     r.unknown_keys(doc, {"layout"}, "")
     table = r.table(doc, "layout", "[layout]")
     labels = set(mission.color_table)

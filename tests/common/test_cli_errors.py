@@ -165,3 +165,93 @@ def test_unknown_command_and_no_command() -> None:
     assert rhtl("frobnicate").returncode == 2
     assert rhtl().returncode == 2
     assert rhtl("--help").returncode == 0
+
+
+# --------------------------------------------------------------------------- files at the door
+# Every command that takes a mission reads it through the one bounded reader
+# (rhtl.mission_file). Issue 13 found /dev/zero read until memory ran out and nested arrays
+# raising RecursionError; after the fleet loader arrived, `rhtl run` read the file with its
+# own Path.read_text and grew to 7.6 GB on /dev/zero while the library test of
+# load_mission still passed. So the oracle here is each command's process, under an address
+# space limit so that a regression fails instead of eating the machine.
+
+MISSION_COMMANDS = {
+    "run": ("run", "{m}", "--record", "{tmp}/run"),
+    "run --sitl": ("run", "{m}", "--sitl", "--record", "{tmp}/run"),
+    "plan": ("plan", "{m}", "--steps", "1"),
+    "sitl": ("sitl", "{m}", "--speed", "max"),
+    "fly": ("fly", "{m}", "--path", "3,1;3,2", "--sitl"),
+    "onboard": ("onboard", "{m}", "--autopilot", "udpout://127.0.0.1:9"),
+    "vision": ("vision", "{m}", "--zenoh-connect", "tcp/127.0.0.1:9"),
+    "vision calibrate": ("vision", "calibrate", "{m}", "--frames", "{tmp}"),
+}
+PAPER_TEXT = Path(PAPER).read_text()
+BAD_FILES = {
+    "dev_zero": (None, "larger than 1048576 bytes"),
+    "nested_5000": ("x = " + "[" * 5000 + "]" * 5000 + "\n", "nested more than 8 levels"),
+    "nested_in_a_key": (
+        PAPER_TEXT.replace("start = [3, 1]", "start = " + "[" * 12 + "3" + "]" * 12),
+        "vehicle.start[0][0]",
+    ),
+    "grid_2000": (PAPER_TEXT.replace("size = [11, 12]", "size = [2000, 2000]"), "too large"),
+    "colors_file_dev_zero": ('colors = "/dev/zero"\n' + PAPER_TEXT, "colors: /dev/zero: larger"),
+    "colour_clash": (
+        PAPER_TEXT + '\n[colors]\nphoto = "#102030"\nupload = "#102030"\n',
+        "same colour as 'photo'",
+    ),
+}
+ADDRESS_SPACE_LIMIT = 4 << 30  # the old /dev/zero read passed this within seconds
+
+
+def _limited() -> None:
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (ADDRESS_SPACE_LIMIT, ADDRESS_SPACE_LIMIT))
+
+
+def rhtl_limited(*args: str, stdin: object = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rhtl.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        stdin=stdin,
+        preexec_fn=_limited,
+    )
+
+
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")
+@pytest.mark.parametrize("bad", sorted(BAD_FILES))
+@pytest.mark.parametrize("command", sorted(MISSION_COMMANDS))
+def test_every_mission_command_refuses_bad_files_at_the_door(
+    command: str, bad: str, tmp_path: Path
+) -> None:
+    text, needle = BAD_FILES[bad]
+    if text is None:
+        mission = "/dev/zero"
+    else:
+        mission = str(tmp_path / f"{bad}.toml")
+        Path(mission).write_text(text)
+    args = [a.format(m=mission, tmp=tmp_path) for a in MISSION_COMMANDS[command]]
+    proc = rhtl_limited(*args)
+    assert_one_line(proc, 2, needle)
+    assert not (tmp_path / "run").exists()  # nothing was started or recorded
+
+
+def test_a_parameter_file_that_never_ends_is_refused() -> None:
+    proc = rhtl_limited("sitl", PAPER, "--params", "/dev/zero")
+    assert_one_line(proc, 2, "--params /dev/zero", "larger than")
+
+
+def test_formulas_on_stdin_are_read_a_bounded_line_at_a_time(tmp_path: Path) -> None:
+    """A line beyond the limit is one error line in its place; the next lines translate."""
+    src = tmp_path / "formulas.txt"
+    with open(src, "wb") as f:
+        f.write(b"\0" * 300_000 + b"\n[]<> a\n")
+    with open(src) as stdin:
+        proc = rhtl_limited("automaton", "-", "--format", "json", stdin=stdin)
+    assert proc.returncode == 1, proc.stderr
+    first, second = proc.stdout.splitlines()
+    assert "line longer than 65536 characters" in first
+    assert '"kind": "buchi"' in second
