@@ -61,6 +61,7 @@ from ground_station.run_summary import (
     avoid_timeline_from_floor,
     avoid_timeline_from_mission,
     build_summary,
+    flight_stats,
     percentiles_ms,
 )
 from ground_station.summary_file import RUNNING, SUMMARY_NAME, PeriodicSummary, write_summary
@@ -479,20 +480,6 @@ def _close_quietly(flight: Any) -> None:
             log.warning("closing the flight interface: %s", exc)
 
 
-def _flight_stats(flight: Any) -> tuple[float | None, list[Any]]:
-    stats = getattr(flight, "stats", None) if flight is not None else None
-    if stats is None:
-        return None, []
-    if callable(stats):
-        stats = stats()
-    get = stats.get if isinstance(stats, dict) else lambda k, d=None: getattr(stats, k, d)
-    hz = get("setpoint_hz", None)
-    failsafes = get("failsafes", []) or []
-    return (None if hz is None else float(hz)), [
-        f if isinstance(f, dict | str) else str(f) for f in failsafes
-    ]
-
-
 FLIGHT_TIMING = (
     "setpoint_period_ms_p50", "setpoint_period_ms_p99", "setpoint_jitter_ms",
     "mocap_to_setpoint_ms_p50", "mocap_to_setpoint_ms_p99", "setpoint_compute_ms_p99",
@@ -525,7 +512,7 @@ def _summarise(
         timeline = avoid_timeline_from_mission(
             mission, result.visited, t0_s=result.t_takeoff_s or 0.0
         )
-    hz, failsafes = _flight_stats(flight)
+    hz, failsafes = flight_stats(flight)
     failsafes = [*result.failsafes, *failsafes]
     t0 = result.t_takeoff_s or 0.0
     return build_summary(

@@ -24,6 +24,13 @@ Design decisions and limits:
   motion capture shows (nobody flies into it) and its autopilot lands it on offboard loss;
   the fleet's status is then not "ok". Only the SITL and vision children are fatal to the
   whole run.
+* Each vehicle is judged as ``rhtl run`` judges one (:mod:`ground_station.run_outcome`):
+  its motion-capture track against the avoidance cells of the mission file's schedule, its
+  flight interface's failsafes, its runner's status. A vehicle that entered an avoidance
+  cell makes the fleet ``violated`` (exit 4), one landed by a failsafe makes it
+  ``failsafe``; the fleet-wide rules (a request served twice, two vehicles in one cell, a
+  collision) are violations too. (Until issue 13's review the fleet path judged only the
+  fleet-wide rules: a vehicle parked in an unsafe cell ended ``ok``.)
 * ``DIR/run.mcap`` holds the mission, every vehicle's motion capture
   (``rhtl/<name>/mocap/pose``) and the fleet journal (every decision with its inputs, every
   reservation move, in the planner's order); ``rhtl replay DIR`` re-runs a fresh fleet
@@ -51,7 +58,7 @@ import statistics
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from ground_station.fleet_controller import FleetVehicleController
@@ -64,6 +71,7 @@ from ground_station.recording import (
     RunRecorder,
 )
 from ground_station.run_args import RunArgs
+from ground_station.run_outcome import Outcome, judge_outcome
 from ground_station.run_stack import (
     LINK_LOST_S,
     VISION_NICE,
@@ -72,6 +80,8 @@ from ground_station.run_stack import (
     sitl_params,
     sitl_stats,
 )
+from ground_station.run_summary import avoid_timeline_from_mission, flight_stats, track_safety
+from ground_station.summary_file import SUMMARY_NAME, write_summary
 from rhtl import keys
 from rhtl.cli_options import Speed
 from rhtl.clock import WallClock
@@ -321,6 +331,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         print(f"rhtl run: {failure}", file=sys.stderr)
     finally:
         sim_s = clock.now_s() if clock is not None else 0.0
+        failsafes = {
+            v.name: flight_stats(f)[1] for v, f in zip(fleet.vehicles, flights, strict=False)
+        }
         for f in flights:
             with contextlib.suppress(Exception):
                 f.close()
@@ -338,16 +351,25 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         if recorder is not None:
             with contextlib.suppress(Exception):
                 recorder.close()
-    summary = fleet_summary(fleet, results, poses, fleet_decisions, stats, failure, sim_s)
+    try:
+        summary = fleet_summary(
+            fleet, results, poses, fleet_decisions, stats, failure, sim_s, failsafes=failsafes
+        )
+    except Exception as exc:  # the summary is written whatever killed the run
+        log.exception("summarising the fleet run")
+        failure = failure or f"summary failed: {type(exc).__name__}: {exc}"
+        summary = {"status": "failed", "reason": failure, "mission": fleet.name,
+                   "sim_s": round(sim_s, 2), "violations": None, "vehicles": {}}  # fmt: skip
     summary["wall_s"] = round(time.monotonic() - wall0, 2)
     for vname in names:
         vdir = run_dir / vname
         vdir.mkdir(parents=True, exist_ok=True)
-        (vdir / "summary.json").write_text(json.dumps(summary["vehicles"][vname], indent=2) + "\n")
+        if vname in summary["vehicles"]:
+            write_summary(vdir / SUMMARY_NAME, summary["vehicles"][vname])
         with (vdir / "decisions.jsonl").open("w") as fh:
             for doc in decisions[vname]:
                 fh.write(json.dumps(doc) + "\n")
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_summary(run_dir / SUMMARY_NAME, summary)
     if args.plot:
         from ground_station.plot import plot_trajectory
 
@@ -444,6 +466,26 @@ def _pose_recorder(recorder: RunRecorder, topic: str) -> Callable[[MocapPose], N
     return record
 
 
+def _judge_vehicles(
+    fleet: Fleet,
+    results: Mapping[str, RunResult],
+    poses: Mapping[str, PoseStream],
+    failsafes: Mapping[str, Sequence[Any]],
+) -> dict[str, tuple[Outcome, list[dict[str, Any]], float | None, list[Any]]]:
+    """Each vehicle's (outcome, avoidance violations, min distance to avoid, failsafes)."""
+    visits = sorted((x for r in results.values() for x in r.visited), key=lambda x: x.t_s)
+    takeoffs = [r.t_takeoff_s for r in results.values() if r.t_takeoff_s is not None]
+    timeline = avoid_timeline_from_mission(fleet.shared, visits, t0_s=min(takeoffs, default=0.0))
+    out = {}
+    for v in fleet.names:
+        res = results[v]
+        track = list(poses[v].track) if v in poses else []
+        own, min_d = track_safety(fleet.shared.grid, track, timeline)
+        fs = [*res.failsafes, *failsafes.get(v, ())]
+        out[v] = (judge_outcome(res.status, res.reason, own, fs, res.end), own, min_d, fs)
+    return out
+
+
 def fleet_summary(
     fleet: Fleet,
     results: dict[str, RunResult],
@@ -452,11 +494,19 @@ def fleet_summary(
     stats: dict[str, Any] | None,
     failure: str,
     sim_s: float,
+    failsafes: Mapping[str, Sequence[Any]] | None = None,
 ) -> dict[str, Any]:
-    """The fleet's summary from the runners, the motion-capture tracks and the SITL's
-    counters (pure; see the module docstring for what makes a run "ok")."""
+    """The fleet's summary from the runners, the motion-capture tracks, the flight
+    interfaces' failsafes and the SITL's counters (pure; see the module docstring for what
+    makes a run "ok").
+
+    Each vehicle is judged as one vehicle is (:func:`judge_outcome`): its own track against
+    the avoidance cells (``track_safety``, the mission file's schedule with every vehicle's
+    visits), its failsafes and its runner's status; a vehicle that entered an avoidance
+    cell or was landed by a failsafe is never ``ok``, and neither is the fleet."""
     names = fleet.names
     violations: list[str] = []
+    judged = _judge_vehicles(fleet, results, poses, failsafes or {})
     served_by: dict[str, list[Any]] = {}
     for fd in fleet_decisions:
         for r, c in fd.served:
@@ -470,7 +520,10 @@ def fleet_summary(
     # (tracks sampled on a common 0.05 s grid of their own time stamps)
     min_d, pair = math.inf, None
     shared_cell: list[tuple[float, str, str, list[int]]] = []
-    sampled = {v: {round(p.t_s / 0.05): p.pos_enu_m for p in poses[v].track} for v in names}
+    sampled = {
+        v: {round(p.t_s / 0.05): p.pos_enu_m for p in (poses[v].track if v in poses else ())}
+        for v in names
+    }
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
             grid = fleet.shared.grid
@@ -493,27 +546,34 @@ def fleet_summary(
             f"collision between {col['a']} and {col['b']} at t={col['t_s']:.2f} s "
             f"({col['distance_m']:.3f} m)"
         )
+    for v in names:
+        for x in judged[v][1]:
+            violations.append(f"{v} entered avoidance cell {x['cell']} at t={x['t_s']} s")
     if failure:
         status = "failed"
     elif violations:
-        status = "violation"
-    elif all(r.status == "ok" for r in results.values()):
+        status = "violated"
+    elif all(judged[v][0].status == "ok" for v in names):
         status = "ok"
     else:
-        status = next(r.status for r in results.values() if r.status != "ok")
+        status = next(judged[v][0].status for v in names if judged[v][0].status != "ok")
         failure = "; ".join(
-            f"{v}: {r.status}" + (f" ({r.reason})" if r.reason else "")
-            for v, r in results.items()
-            if r.status != "ok"
+            f"{v}: {judged[v][0].status}"
+            + (f" ({judged[v][0].reason})" if judged[v][0].reason else "")
+            for v in names
+            if judged[v][0].status != "ok"
         )
     vehicles = {}
     for v in names:
         res = results[v]
+        outcome, own_violations, own_min_d, own_failsafes = judged[v]
         ms = res.planner_ms
         vehicles[v] = {
             "vehicle": v,
-            "status": res.status,
-            "reason": res.reason,
+            **outcome.to_json_dict(),
+            "violations": own_violations,
+            "min_distance_to_avoid_m": None if own_min_d is None else round(own_min_d, 4),
+            "failsafes": own_failsafes,
             "served": [{"request": s.request, "cell": list(s.cell), "t_s": round(s.t_s, 2)} for s in res.served],
             "cells_visited": len(res.visited),
             "decisions": len(res.decisions),

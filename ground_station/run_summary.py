@@ -231,3 +231,19 @@ def build_summary(
     if extra:
         doc.update(extra)
     return doc
+
+
+def flight_stats(flight: Any) -> tuple[float | None, list[Any]]:
+    """(setpoint_hz, failsafes) as a flight interface last reported them (its ``stats``, a
+    dict or an object, or a method returning one); ``(None, [])`` without any."""
+    stats = getattr(flight, "stats", None) if flight is not None else None
+    if stats is None:
+        return None, []
+    if callable(stats):
+        stats = stats()
+    get = stats.get if isinstance(stats, dict) else lambda k, d=None: getattr(stats, k, d)
+    hz = get("setpoint_hz", None)
+    failsafes = get("failsafes", []) or []
+    return (None if hz is None else float(hz)), [
+        f if isinstance(f, dict | str) else str(f) for f in failsafes
+    ]
