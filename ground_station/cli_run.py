@@ -187,7 +187,8 @@ def _run_fleet(args: RunArgs, fleet: Fleet) -> int:
         return EXIT_UNSAT if isinstance(exc, Unsatisfiable) else EXIT_BAD_INPUT
     if not _record_dir_made(args):
         return EXIT_BAD_INPUT
-    return run_fleet(args, fleet)
+    with terminate_on_sigterm():  # SIGTERM lands the fleet as Ctrl-C does
+        return run_fleet(args, fleet)
 
 
 def fly(args: RunArgs, mission: Mission, controller: Any) -> int:

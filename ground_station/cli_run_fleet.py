@@ -71,7 +71,15 @@ from ground_station.recording import (
     RunRecorder,
 )
 from ground_station.run_args import RunArgs
-from ground_station.run_outcome import Outcome, judge_outcome
+from ground_station.run_guards import finish_landing_on_interrupt
+from ground_station.run_outcome import (
+    EXIT_ABORTED,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    Outcome,
+    judge_outcome,
+)
 from ground_station.run_stack import (
     LINK_LOST_S,
     VISION_NICE,
@@ -81,7 +89,7 @@ from ground_station.run_stack import (
     sitl_stats,
 )
 from ground_station.run_summary import avoid_timeline_from_mission, flight_stats, track_safety
-from ground_station.summary_file import SUMMARY_NAME, write_summary
+from ground_station.summary_file import RUNNING, SUMMARY_NAME, PeriodicSummary, write_summary
 from rhtl import keys
 from rhtl.cli_options import Speed
 from rhtl.clock import WallClock
@@ -98,7 +106,7 @@ from rhtl.zenoh_config import loopback_locator
 
 log = logging.getLogger(__name__)
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_ABORTED = 0, 2, 1, 4
+EXIT_BAD_INPUT = 2
 
 
 def _udp_base(n: int) -> int:
@@ -164,6 +172,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     recorder: RunRecorder | None = None
     stats: dict[str, Any] | None = None
     failure = ""
+    interrupted = False
+    threads: list[threading.Thread] = []
+    periodic: PeriodicSummary | None = None
     wall0 = time.monotonic()
     clock: Any = None
     try:
@@ -260,6 +271,11 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             aside_for=params["aside_for"],
         )
         recorder = RunRecorder(run_dir / RECORDING_NAME, clock)
+        # from here on a killed run leaves a summary that says "running", never "ok"
+        periodic = PeriodicSummary(
+            run_dir / SUMMARY_NAME,
+            lambda: running_fleet_summary(fleet, results, clock.now_s(), wall0),
+        ).start()
         recorder.attach(MISSION_ATTACHMENT, args.mission_path.read_bytes())
         recorder.add_metadata(
             "run",
@@ -310,10 +326,10 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                 log.exception("%s failed", name)
                 errors.append(f"{name}: {type(exc).__name__}: {exc}")
 
-        threads = [
+        threads.extend(
             threading.Thread(target=fly, args=(r, v), name=f"runner-{v}", daemon=True)
             for r, v in zip(runners, names, strict=True)
-        ]
+        )
         for t in threads:
             t.start()
         while any(t.is_alive() for t in threads):
@@ -324,12 +340,18 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
                 sup.check_alive()
         failure = "; ".join(errors)
     except KeyboardInterrupt:
+        interrupted = True
         failure = "interrupted (Ctrl-C or SIGTERM)"
+        failure += land_fleet(flights, threads, failure, world_alive=True)
     except Exception as exc:  # any part failing: one line, still write what we have
         log.debug("fleet run failed", exc_info=True)
         failure = f"{type(exc).__name__}: {exc}"
         print(f"rhtl run: {failure}", file=sys.stderr)
+        sitl_dead = any(c.name == "sitl" and c.poll() is not None for c in sup.children)
+        failure += land_fleet(flights, threads, failure, world_alive=not sitl_dead)
     finally:
+        if periodic is not None:
+            periodic.stop()
         sim_s = clock.now_s() if clock is not None else 0.0
         failsafes = {
             v.name: flight_stats(f)[1] for v, f in zip(fleet.vehicles, flights, strict=False)
@@ -361,6 +383,8 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         summary = {"status": "failed", "reason": failure, "mission": fleet.name,
                    "sim_s": round(sim_s, 2), "violations": None, "vehicles": {}}  # fmt: skip
     summary["wall_s"] = round(time.monotonic() - wall0, 2)
+    if interrupted and summary["status"] == "failed":
+        summary["status"] = "interrupted"
     for vname in names:
         vdir = run_dir / vname
         vdir.mkdir(parents=True, exist_ok=True)
@@ -383,8 +407,68 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     print(json.dumps(summary))
     if summary["status"] == "ok":
         return EXIT_OK
+    if interrupted:
+        return EXIT_INTERRUPTED
     # a part failed (a child, a vehicle's onboard process lost): 1, as for one vehicle
     return EXIT_FAILED if failure or summary["status"] == "failed" else EXIT_ABORTED
+
+
+LAND_WAIT_S = 60.0  # wall seconds the runners get to land after an interrupt or a death
+
+
+def land_fleet(
+    flights: Sequence[Any], threads: Sequence[threading.Thread], why: str, world_alive: bool
+) -> str:
+    """After a Ctrl-C/SIGTERM or a dead SITL/vision child: every vehicle in the air is told
+    to land (``OnboardClient.abort``: its runner's waits raise, and the runner lands it) and,
+    while the world still runs, the runners are given :data:`LAND_WAIT_S` to put them down,
+    a further Ctrl-C only printing a notice and two within 2 s abandoning the wait, as for
+    one vehicle (:func:`finish_landing_on_interrupt`). Returns what to add to the reason."""
+    for f in flights:
+        try:
+            f.abort("interrupted" if "interrupted" in why else "child_exited", why)
+        except Exception as exc:  # one vehicle's link must not keep the others in the air
+            log.error("telling a vehicle to land: %s", exc)
+    if not world_alive:
+        return "; the SITL is gone: nothing to land"
+    abandoned: list[bool] = []
+    try:
+        with finish_landing_on_interrupt(on_abandon=lambda: abandoned.append(True)):
+            deadline = time.monotonic() + LAND_WAIT_S
+            for t in threads:
+                t.join(max(0.0, deadline - time.monotonic()))
+    except KeyboardInterrupt:
+        pass
+    if abandoned:
+        return "; the landing was abandoned by another one within 2 s: vehicles may still be in the air"
+    if any(t.is_alive() for t in threads):
+        return f"; not every vehicle had landed within {LAND_WAIT_S:.0f} s"
+    return "; every vehicle was landed"
+
+
+def running_fleet_summary(
+    fleet: Fleet, results: Mapping[str, RunResult], sim_s: float, wall0: float
+) -> dict[str, Any]:
+    """The fleet's summary while it flies (rewritten every 2 s): never "ok", and cheap
+    (safety and separation are judged once, at the end)."""
+    return {
+        "status": RUNNING,
+        "reason": "the run has not ended (if it is not running, it was killed here)",
+        "mission": fleet.name,
+        "sim_s": round(sim_s, 2),
+        "wall_s": round(time.monotonic() - wall0, 2),
+        "violations": None,
+        "vehicles": {
+            v: {
+                "vehicle": v,
+                "status": RUNNING,
+                "served": len(r.served),
+                "cells_visited": len(r.visited),
+                "decisions": len(r.decisions),
+            }
+            for v, r in results.items()
+        },
+    }
 
 
 def start_onboards(
@@ -549,10 +633,10 @@ def fleet_summary(
     for v in names:
         for x in judged[v][1]:
             violations.append(f"{v} entered avoidance cell {x['cell']} at t={x['t_s']} s")
-    if failure:
-        status = "failed"
-    elif violations:
+    if violations:  # as for one vehicle: a violation is the status whatever else happened
         status = "violated"
+    elif failure:
+        status = "failed"
     elif all(judged[v][0].status == "ok" for v in names):
         status = "ok"
     else:

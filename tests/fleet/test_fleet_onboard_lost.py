@@ -105,3 +105,62 @@ def test_kill_9_of_one_onboard_child_fails_that_vehicle_only(tmp_path):
     assert summary["violations"] == [], summary["violations"]
     # the victim's autopilot lost its offboard setpoints: it came down on its own
     assert latest and latest[0].pos_enu_m[2] < 0.3, latest
+
+
+def test_sigterm_lands_every_vehicle_and_the_summary_says_interrupted(tmp_path):
+    """Before the issue-13 review a fleet run had no SIGTERM handler (the process died where
+    it stood, no summary) and on Ctrl-C closed its flight clients without landing anyone;
+    while flying it wrote no summary at all. Judged from the SITL's motion capture."""
+    import zenoh
+
+    from rhtl.zenoh_config import make_config
+
+    fleet = load_fleet(FLEET2)
+    grid = fleet.shared.grid
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rhtl.cli", "run", str(FLEET2), "--sitl", "--speed", "2",
+         "--duration-s", "60", "--record", str(run_dir)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    session = None
+    latest: dict[str, MocapPose] = {}
+    out_of_start = {v.name: threading.Event() for v in fleet.vehicles}
+    try:
+        _wait_for(lambda: "onboard-bravo" in _children(run_dir), 180, "onboard children", proc)
+        sitl_argv = _children(run_dir)["sitl"]["argv"]
+        endpoint = sitl_argv[sitl_argv.index("--zenoh-listen") + 1]
+        session = zenoh.open(make_config(listen=[], connect=[endpoint]))
+        subs = []
+        for v in fleet.vehicles:
+
+            def on_pose(sample, v=v) -> None:
+                p = MocapPose.from_bytes(sample.payload.to_bytes())
+                latest[v.name] = p
+                cell = grid.cell_at_enu_m(p.pos_enu_m[0], p.pos_enu_m[1])
+                if p.pos_enu_m[2] > 0.8 and cell is not None and cell != v.vehicle.start:
+                    out_of_start[v.name].set()
+
+            subs.append(session.declare_subscriber(keys.mocap_pose(v.name), on_pose))
+        _wait_for(
+            lambda: all(e.is_set() for e in out_of_start.values()), 180, "both airborne", proc
+        )
+        running = json.loads((run_dir / "summary.json").read_text())
+        assert running["status"] == "running" and running["violations"] is None, running
+        proc.send_signal(signal.SIGTERM)
+        _out, err = proc.communicate(timeout=200)
+        heights = {v: p.pos_enu_m[2] for v, p in latest.items()}
+        for s in subs:
+            s.undeclare()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if session is not None:
+            session.close()
+    assert proc.returncode == 130, err[-2000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "interrupted", summary
+    assert "every vehicle was landed" in summary["reason"], summary["reason"]
+    assert all(z < 0.3 for z in heights.values()), heights  # both on the floor, per mocap
+    assert summary["violations"] == [], summary["violations"]
