@@ -61,7 +61,14 @@ from ground_station import foxglove_scene as fx
 from rhtl import keys
 from rhtl.clock import Clock
 from rhtl.grid import Cell
-from rhtl.messages import CameraFrame, FloorTruth, MessageError, MocapPose, Observation
+from rhtl.messages import (
+    CameraFrame,
+    FloorTruth,
+    MessageError,
+    MocapPose,
+    Observation,
+    json_object,
+)
 from rhtl.mission import Mission
 
 log = logging.getLogger(__name__)
@@ -120,30 +127,11 @@ _TYPED_CHANNELS: dict[str, Callable[..., Any]] = {
 }
 
 
-def _finite(value: Any, depth: int = 0) -> bool:
-    if depth > 8:
-        return False
-    if isinstance(value, float):
-        return math.isfinite(value)
-    if isinstance(value, dict):
-        return all(isinstance(k, str) and _finite(v, depth + 1) for k, v in value.items())
-    if isinstance(value, list):
-        return all(_finite(v, depth + 1) for v in value)
-    return value is None or isinstance(value, str | int | bool)
-
-
 def decode_flight_doc(data: bytes, topic: str) -> dict[str, Any]:
     """A setpoint or flight-status message as the flight interface publishes it (a JSON
     object of finite values, a setpoint with its ``t_s``, a status with a ``transition``
     or ``failsafe`` object); raises :class:`MessageError` for anything else."""
-    if len(data) > MAX_FLIGHT_DOC_BYTES:
-        raise MessageError(f"{topic}: {len(data)} bytes, more than {MAX_FLIGHT_DOC_BYTES}")
-    try:
-        doc = json.loads(bytes(data).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise MessageError(f"{topic}: not JSON ({exc})") from None
-    if not isinstance(doc, dict) or not _finite(doc):
-        raise MessageError(f"{topic}: expected a JSON object of finite values")
+    doc = json_object(data, topic, max_bytes=MAX_FLIGHT_DOC_BYTES, max_depth=8)
     if topic == SETPOINT_TOPIC:
         t = doc.get("t_s")
         if isinstance(t, bool) or not isinstance(t, int | float):
@@ -440,7 +428,7 @@ class RunRecorder:
             def cb(sample: Any) -> None:
                 try:
                     value = decode(sample.payload.to_bytes())
-                except (MessageError, ValueError, OverflowError) as exc:
+                except MessageError as exc:
                     self._reject(topic, exc)
                     return
                 on(value)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import os
-import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -121,7 +120,10 @@ def _records(path: Path, rec: Recording) -> Iterator[Any]:
                 record = next(it)
             except StopIteration:
                 return
-            except (McapError, EOFError, ValueError, OSError, MemoryError, struct.error) as exc:
+            except Exception as exc:
+                # reader or its decompressor raise (McapError, EOFError, struct.error, and
+                # zstandard.ZstdError, which derives from Exception only: a file cut short
+                # and padded with zeros, as a power loss leaves it) ends the readable part
                 rec.complete = False
                 rec.damage = type(exc).__name__ + (f": {exc}" if str(exc) else "")
                 rec.unread_bytes = size - good_end

@@ -225,32 +225,76 @@ class CameraFrame:
 # ----------------------------------------------------------------------------- JSON messages
 
 
-def _json_loads(data: bytes, what: str) -> dict[str, Any]:
-    if len(data) > MAX_JSON_BYTES:
-        raise MessageError(f"{what} message of {len(data)} bytes: at most {MAX_JSON_BYTES}")
+MAX_JSON_INT_DIGITS = 20  # 2^64 has 20 digits; a longer literal is not a count or a seq
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number")
+
+
+def _finite_float(text: str) -> float:
+    x = float(text)
+    if not math.isfinite(x):  # 1e400 parses as inf
+        raise ValueError(f"{text[:40]} is beyond a double")
+    return x
+
+
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_JSON_INT_DIGITS:  # before int(): no 4300-digit ValueError
+        raise ValueError(f"an integer of {len(text)} digits")
+    return int(text)
+
+
+def _depth(value: Any) -> int:
+    if isinstance(value, dict):
+        return 1 + max((_depth(v) for v in value.values()), default=0)
+    if isinstance(value, list):
+        return 1 + max((_depth(v) for v in value), default=0)
+    return 0
+
+
+def json_object(
+    data: bytes, what: str, max_bytes: int = MAX_JSON_BYTES, max_depth: int | None = None
+) -> dict[str, Any]:
+    """The JSON object in ``data``, every number in it finite: ``NaN``/``Infinity`` (which
+    Python's ``json`` accepts), floats beyond a double and integers of more than
+    :data:`MAX_JSON_INT_DIGITS` digits are refused while parsing, as are more than
+    ``max_bytes`` bytes and (with ``max_depth``) deeper nesting. The one JSON door of every
+    decoder of network input; raises only :class:`MessageError`."""
+    if len(data) > max_bytes:
+        raise MessageError(f"{what} message of {len(data)} bytes: at most {max_bytes}")
     try:
-        doc = json.loads(bytes(data).decode("utf-8"))
+        doc = json.loads(
+            bytes(data).decode("utf-8"),
+            parse_constant=_no_constant,
+            parse_float=_finite_float,
+            parse_int=_bounded_int,
+        )
     except (UnicodeDecodeError, RecursionError, ValueError) as exc:  # JSONDecodeError is one
         raise MessageError(f"not a {what} message: {type(exc).__name__}: {exc}") from None
     if not isinstance(doc, dict):
         raise MessageError(f"not a {what} message: expected a JSON object")
+    if max_depth is not None and _depth(doc) > max_depth:
+        raise MessageError(f"{what} message nested more than {max_depth} levels deep")
     return doc
 
 
-def _json_int(v: Any, what: str, lo: int, hi: int) -> int:
+def json_int(v: Any, what: str, lo: int, hi: int) -> int:
     """A JSON integer (not a bool, not a float) in [lo, hi]."""
     if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
         raise MessageError(f"{what} = {v!r}: expected an integer in [{lo}, {hi}]")
     return v
 
 
-def _json_number(v: Any, what: str, lo: float, hi: float) -> float:
+def json_number(v: Any, what: str, lo: float, hi: float) -> float:
     """A finite JSON number in [lo, hi] (NaN and Infinity, which Python's json accepts,
     are refused)."""
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise MessageError(f"{what} = {v!r}: expected a number")
-    x = float(v)  # an int beyond float range would raise OverflowError: bounded first
-    if not (math.isfinite(x) and lo <= x <= hi):
+    if not lo <= v <= hi:  # compared before float(): an int beyond a double is refused
+        raise MessageError(f"{what} = {v!r:.40}: expected a finite number in [{lo:g}, {hi:g}]")
+    x = float(v)
+    if not math.isfinite(x):
         raise MessageError(f"{what} = {v!r}: expected a finite number in [{lo:g}, {hi:g}]")
     return x
 
@@ -259,8 +303,8 @@ def _json_cell(v: Any, what: str) -> tuple[int, int]:
     if not isinstance(v, list) or len(v) != 2:
         raise MessageError(f"{what} = {v!r}: expected [x, y]")
     return (
-        _json_int(v[0], f"{what}[0]", -MAX_CELL_INDEX, MAX_CELL_INDEX),
-        _json_int(v[1], f"{what}[1]", -MAX_CELL_INDEX, MAX_CELL_INDEX),
+        json_int(v[0], f"{what}[0]", -MAX_CELL_INDEX, MAX_CELL_INDEX),
+        json_int(v[1], f"{what}[1]", -MAX_CELL_INDEX, MAX_CELL_INDEX),
     )
 
 
@@ -280,7 +324,7 @@ def _json_list(doc: dict[str, Any], key: str, what: str) -> list[Any]:
 def _json_time(doc: dict[str, Any], what: str) -> float:
     if "t_s" not in doc:
         raise MessageError(f"{what}: missing t_s")
-    return _json_number(doc["t_s"], f"{what}.t_s", -MAX_TIME_S, MAX_TIME_S)
+    return json_number(doc["t_s"], f"{what}.t_s", -MAX_TIME_S, MAX_TIME_S)
 
 
 @dataclass(frozen=True)
@@ -310,9 +354,9 @@ class Observation:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> Observation:
-        doc = _json_loads(data, "observation")
+        doc = json_object(data, "observation")
         t = _json_time(doc, "observation")
-        seq = _json_int(doc.get("frame_seq"), "observation.frame_seq", 0, MAX_SEQ - 1)
+        seq = json_int(doc.get("frame_seq"), "observation.frame_seq", 0, MAX_SEQ - 1)
         if "vehicle_cell" not in doc:
             raise MessageError("observation: missing vehicle_cell")
         vc = doc["vehicle_cell"]
@@ -326,7 +370,7 @@ class Observation:
                 CellObservation(
                     cell=_json_cell(entry[:2], what),
                     label=_json_label(entry[2], f"{what}.label"),
-                    confidence=_json_number(entry[3], f"{what}.confidence", 0.0, 1.0),
+                    confidence=json_number(entry[3], f"{what}.confidence", 0.0, 1.0),
                 )
             )
         return cls(t_s=t, frame_seq=seq, vehicle_cell=vehicle, cells=tuple(cells))
@@ -345,7 +389,7 @@ class FloorTruth:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> FloorTruth:
-        doc = _json_loads(data, "floor truth")
+        doc = json_object(data, "floor truth")
         t = _json_time(doc, "floor truth")
         labels = []
         for i, entry in enumerate(_json_list(doc, "labels", "floor truth")):

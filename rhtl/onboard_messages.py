@@ -25,26 +25,23 @@ on one Linux host only (``CLOCK_MONOTONIC`` is system-wide), used for latency fi
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, cast
 
 from rhtl.grid import Cell
-from rhtl.messages import MessageError
+from rhtl.messages import MAX_TIME_S, MessageError, json_int, json_number, json_object
 
 CommandKind = Literal["take_off", "move", "land"]
 COMMAND_KINDS: tuple[CommandKind, ...] = ("take_off", "move", "land")
 MAX_ID_LEN = 64
+# the flight interface's safety states (onboard.safety.State's values; a test keeps the two equal)
+ONBOARD_STATES = (
+    "disarmed", "arming", "taking_off", "flying", "holding", "landing", "landed", "emergency",
+)  # fmt: skip
 
 
 def _loads(data: bytes, what: str) -> dict[str, Any]:
-    try:
-        doc = json.loads(bytes(data).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise MessageError(f"not a {what} message: {exc}") from None
-    if not isinstance(doc, dict):
-        raise MessageError(f"not a {what} message: expected a JSON object")
-    return doc
+    return json_object(data, what)
 
 
 def _dumps(doc: dict[str, Any]) -> bytes:
@@ -52,17 +49,12 @@ def _dumps(doc: dict[str, Any]) -> bytes:
 
 
 def _int(doc: dict[str, Any], name: str, what: str, lo: int = 0) -> int:
-    v = doc.get(name)
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo or v >= 2**53:
-        raise MessageError(f"{what}: field {name!r} expected an integer >= {lo}, got {v!r}")
-    return v
+    return json_int(doc.get(name), f"{what}: field {name!r}", lo, 2**53 - 1)
 
 
 def _float(doc: dict[str, Any], name: str, what: str) -> float:
-    v = doc.get(name)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise MessageError(f"{what}: field {name!r} expected a finite number, got {v!r}")
-    return float(v)
+    """A time (mission ``t_s`` or a sender's ``sent_mono_s``): finite, within ±MAX_TIME_S."""
+    return json_number(doc.get(name), f"{what}: field {name!r}", -MAX_TIME_S, MAX_TIME_S)
 
 
 def _str(doc: dict[str, Any], name: str, what: str, optional: bool = False) -> str | None:
@@ -181,8 +173,13 @@ class OnboardState:
         ready = doc.get("ready", True)
         if not isinstance(ready, bool):
             raise MessageError(f"{w}: field 'ready' expected true or false")
+        state = doc.get("state")
+        if state not in ONBOARD_STATES:
+            raise MessageError(
+                f"{w}: field 'state' expected one of {list(ONBOARD_STATES)}, got {state!r:.40}"
+            )
         return cls(
-            t_s=_float(doc, "t_s", w), state=cast(str, _str(doc, "state", w)),
+            t_s=_float(doc, "t_s", w), state=cast(str, state),
             cell=_cell(doc, "cell", w), acked_seq=_int(doc, "acked_seq", w),
             done_seq=_int(doc, "done_seq", w), planner_id=_str(doc, "planner_id", w, optional=True),
             aborted=_str(doc, "aborted", w, optional=True), ready=ready, stats=stats,

@@ -289,6 +289,12 @@ def test_a_file_cut_anywhere_reads_up_to_its_last_complete_chunk(tmp_path: Path)
         assert [(m.topic, m.log_time, m.data) for m in raw] == want, off
         assert back.messages == len(want)
         assert (back.mission_text is not None) == (off >= ends[rec.MISSION_ATTACHMENT])
+        # cut and padded with zeros, as a power loss leaves a file whose length was
+        # written before its data: the same messages (a zstd error was a traceback, 48 of
+        # 200 random cuts, before the issue-13 review)
+        (cut / rec.RECORDING_NAME).write_bytes(data[:off] + bytes(4096))
+        padded = reader.read_recording(cut)
+        assert not padded.complete and padded.messages == len(want), off
 
 
 def test_kill_loses_at_most_the_flush_interval(tmp_path: Path) -> None:
