@@ -177,6 +177,39 @@ class MavlinkBackend:
     def _wait(self, pred: Callable[[], bool], timeout_s: float, what: str) -> None:
         self.port.wait(pred, timeout_s, what)
 
+    def _confirmed_command(
+        self,
+        command: int,
+        params: tuple[float, ...],
+        what: str,
+        done: Callable[[], bool],
+        shows: str,
+        timeout_s: float,
+    ) -> None:
+        """Send ``command`` and wait until the heartbeat ``shows`` it (``done()``). Refused:
+        :class:`BackendError` naming the MAV_RESULT and the autopilot's last text. Every ACK
+        lost (three tries; at 20 % loss each way one try in three loses its ACK): the
+        heartbeat decides, as it does for the result of an accepted command (issue 13: an ARM
+        whose ACK was lost left the vehicle armed as the runner exited; a mode change whose
+        ACK was lost aborted a flight that had changed mode)."""
+        result = self.port.command_result(command, params)
+        if result is None:
+            log.warning("%s: no COMMAND_ACK after 3 tries; asking the heartbeat", what)
+            try:
+                self._wait(done, timeout_s, f"the heartbeat to report {shows}")
+            except BackendError:
+                raise BackendError(
+                    f"{what}: no COMMAND_ACK after 3 tries and the heartbeat does not report "
+                    f"{shows}"
+                ) from None
+            log.warning("%s: ACK lost, %s confirmed from the heartbeat", what, shows)
+            return
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            texts = self.port.last_texts(1)
+            why = f" ({texts[0]})" if texts else ""
+            raise BackendError(f"{what} refused by the autopilot: {result_name(result)}{why}")
+        self._wait(done, timeout_s, f"the heartbeat to report {shows}")
+
     def set_mode(self, mode: str, timeout_s: float = 5.0) -> None:
         d = self.dialect
         try:
@@ -185,39 +218,26 @@ class MavlinkBackend:
             raise BackendError(
                 f"unknown {d.name} mode {mode!r} (known: {', '.join(d.modes())})"
             ) from None
-        self.port.command(mavlink2.MAV_CMD_DO_SET_MODE, params, what=f"DO_SET_MODE {mode}")
-        self._wait(
-            lambda: self._mode_name() == mode, timeout_s, f"the heartbeat to report mode {mode}"
-        )
+        self._confirmed_command(
+            mavlink2.MAV_CMD_DO_SET_MODE, params, f"DO_SET_MODE {mode}",
+            lambda: self._mode_name() == mode, f"mode {mode}", timeout_s,
+        )  # fmt: skip
 
     def arm(self, timeout_s: float = 5.0) -> None:
         mode = self.dialect.arm_mode()
         if mode is not None and self._mode_name() != mode:
             self.set_mode(mode, timeout_s)
-        result = self.port.command_result(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
-        if result is None:
-            # every ACK lost (issue 13: the runner then exited with the vehicle armed): the
-            # heartbeat decides, as everywhere else in this class
-            log.warning("ARM: no COMMAND_ACK after 3 tries; asking the heartbeat")
-            try:
-                self._wait(self._armed, timeout_s, "the heartbeat to report armed")
-            except BackendError:
-                raise BackendError(
-                    "ARM: no COMMAND_ACK after 3 tries and the heartbeat does not report armed"
-                ) from None
-            log.warning("ARM: ACK lost, armed confirmed from the heartbeat")
-            return
-        if result != mavlink2.MAV_RESULT_ACCEPTED:
-            texts = self.port.last_texts(1)
-            why = f" ({texts[0]})" if texts else ""
-            raise BackendError(f"ARM refused by the autopilot: {result_name(result)}{why}")
-        self._wait(self._armed, timeout_s, "the heartbeat to report armed")
+        self._confirmed_command(
+            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "ARM", self._armed, "armed", timeout_s
+        )
 
     def disarm(self, timeout_s: float = 5.0) -> None:
         if not self._armed():
             return
-        self.port.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), what="DISARM")
-        self._wait(lambda: not self._armed(), timeout_s, "the heartbeat to report disarmed")
+        self._confirmed_command(
+            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), "DISARM",
+            lambda: not self._armed(), "disarmed", timeout_s,
+        )  # fmt: skip
 
     def take_off(self, altitude_m: float, timeout_s: float = 20.0) -> None:
         home = self.port.latest("HOME_POSITION")

@@ -39,7 +39,15 @@ Design decisions:
   heartbeat thread; the autopilot's answer echoes ``ts1`` (PX4 ``Timesync::
   handle_message``, src/modules/mavlink/mavlink_timesync.cpp; ArduPilot
   ``GCS_MAVLINK::handle_timesync``), so the round trip is measured on our clock alone.
-  ``rtt_s()`` is the latest round trip, ``loss()`` the share of requests unanswered.
+  ``rtt_s()`` is the latest round trip, ``loss()`` the share of requests unanswered. It
+  cannot go stale: up to :data:`TIMESYNC_PENDING` requests are remembered (a round trip of
+  a minute is still measured), and once :data:`TIMESYNC_SILENT_RUN` requests in a row are
+  unanswered the round trip is at least the age of the oldest of them (an uplink that
+  stalls while telemetry flows would otherwise keep the last good figure for ever).
+* Only the locked autopilot's (system, component) is used, for every message kind (a
+  companion computer or a camera of the same system is not the autopilot), and its
+  position telemetry only when finite and sane (:data:`TELEMETRY_FIELDS`), the rest
+  counted in ``bad_telemetry_ignored``.
 * Threads that cannot die: the reader and heartbeat threads catch every exception per
   iteration, log it and go on (counted in ``rx_errors``/``tx_errors``); only ``close``
   ends them.
@@ -72,6 +80,19 @@ from rhtl.mavlink_signing import use_reference_signature_check
 log = logging.getLogger(__name__)
 
 HEARTBEAT_LIVE_S = 3.0
+# the autopilot's telemetry fields the flight logic reads, which must be finite and sane
+# (PX4 publishes LOCAL_POSITION_NED only with a valid estimate; a NaN here is a fault, not
+# a value: it once became a "mocap fault" and hid a fall from the landing check)
+TELEMETRY_FIELDS: dict[str, tuple[str, ...]] = {
+    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
+    "HOME_POSITION": ("x", "y", "z"),
+}
+MAX_TELEMETRY_ABS = 1e5  # metres or metres per second: far beyond any vehicle we fly
+TIMESYNC_PENDING = 64  # requests remembered (1 Hz): a round trip of up to a minute is measured
+# unanswered requests in a row after which the link's latency is taken to be at least the
+# age of the oldest of them: at 20 % loss each way (36 % of round trips lost) a run of 10
+# happens once in ~27 000 requests, while a stalled uplink reaches it in 10 s
+TIMESYNC_SILENT_RUN = 10
 _INT_TYPES = {
     mavlink2.MAV_PARAM_TYPE_INT8, mavlink2.MAV_PARAM_TYPE_UINT8, mavlink2.MAV_PARAM_TYPE_INT16,
     mavlink2.MAV_PARAM_TYPE_UINT16, mavlink2.MAV_PARAM_TYPE_INT32, mavlink2.MAV_PARAM_TYPE_UINT32,
@@ -82,6 +103,15 @@ _NOT_AUTOPILOTS = (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER)
 def result_name(result: int) -> str:
     e = mavlink2.enums["MAV_RESULT"]
     return e[result].name if result in e else str(result)
+
+
+def _sane(msg: Any, fields: tuple[str, ...]) -> bool:
+    """Every one of ``fields`` of ``msg`` a finite number within :data:`MAX_TELEMETRY_ABS`."""
+    for f in fields:
+        v = getattr(msg, f, None)
+        if not isinstance(v, int | float) or not math.isfinite(v) or abs(v) > MAX_TELEMETRY_ABS:
+            return False
+    return True
 
 
 def _text(msg: Any) -> str:
@@ -128,6 +158,7 @@ class MavlinkPort:
         self.unsigned_heartbeats_ignored = 0
         self.foreign_acks_ignored = 0
         self.foreign_frames_ignored = 0
+        self.bad_telemetry_ignored = 0
         self.rx_errors = 0
         self.tx_errors = 0
         self.failure: str | None = None  # why a thread died, if one did
@@ -282,7 +313,7 @@ class MavlinkPort:
         ts1 = int(self.clock.now_s() * 1e9)
         with self.cond:
             self._timesync_sent[ts1] = self.clock.now_s()
-            while len(self._timesync_sent) > 8:
+            while len(self._timesync_sent) > TIMESYNC_PENDING:
                 self._timesync_sent.pop(next(iter(self._timesync_sent)))
         self.timesync_sent += 1
         self.send(mavlink2.MAVLink_timesync_message(0, ts1))
@@ -331,16 +362,22 @@ class MavlinkPort:
                     self.foreign_frames_ignored += 1
                     return
                 self._hb = (msg, t)
-            elif self._hb is None or src[0] != self.target[0]:
+            elif self._hb is None or src != self.target:
                 self.foreign_frames_ignored += 1
-                return  # another system's telemetry (e.g. a second vehicle on the link)
+                return  # another system's or component's (a second vehicle, a companion)
+            elif kind in TELEMETRY_FIELDS and not _sane(msg, TELEMETRY_FIELDS[kind]):
+                self.bad_telemetry_ignored += 1
+                return
             elif kind == "SYSTEM_TIME":
                 self.marker_s = msg.time_boot_ms / 1000.0
             elif kind == "TIMESYNC":
-                sent = self._timesync_sent.pop(int(msg.ts1), None)
+                sent = self._timesync_sent.get(int(msg.ts1))
                 if msg.tc1 != 0 and sent is not None:
                     self.timesync_answered += 1
                     self._rtt_s = max(0.0, t - sent)
+                    # answers come in order: what was sent before this one is lost
+                    for k in [k for k, v in self._timesync_sent.items() if v <= sent]:
+                        del self._timesync_sent[k]
             elif kind == "COMMAND_ACK":
                 ts = getattr(msg, "target_system", 0)
                 tc = getattr(msg, "target_component", 0)
@@ -393,19 +430,26 @@ class MavlinkPort:
             return self._last_msg_s
 
     def rtt_s(self) -> float | None:
-        """The latest TIMESYNC round trip on our clock, None before the first answer."""
+        """The TIMESYNC round trip on our clock: the latest answer's, or, once
+        :data:`TIMESYNC_SILENT_RUN` requests in a row are unanswered, at least the age of
+        the oldest of them; None before the first answer."""
         with self.cond:
-            return self._rtt_s
+            rtt = self._rtt_s
+            pending = list(self._timesync_sent.values())
+        if rtt is None or len(pending) < TIMESYNC_SILENT_RUN:
+            return rtt
+        return max(rtt, self.clock.now_s() - min(pending))
 
     def link_stats(self) -> dict[str, Any]:
         """Counters for the summary: what was received, ignored, lost and how late."""
         d: dict[str, Any] = {
             "rx": self.rx_count, "tx": self.tx_count, "rx_errors": self.rx_errors,
             "tx_errors": self.tx_errors, "foreign_frames_ignored": self.foreign_frames_ignored,
+            "bad_telemetry_ignored": self.bad_telemetry_ignored,
             "unsigned_heartbeats_ignored": self.unsigned_heartbeats_ignored,
             "foreign_acks_ignored": self.foreign_acks_ignored,
             "timesync_sent": self.timesync_sent, "timesync_answered": self.timesync_answered,
-            "rtt_ms": None if self._rtt_s is None else round(self._rtt_s * 1000, 1),
+            "rtt_ms": None if (rtt := self.rtt_s()) is None else round(rtt * 1000, 1),
             "timesync_loss": None if self.timesync_sent < 2 else round(
                 1.0 - self.timesync_answered / (self.timesync_sent - 1), 3),
         }  # fmt: skip

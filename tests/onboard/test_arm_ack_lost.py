@@ -73,3 +73,37 @@ def test_a_refused_arm_names_the_result_and_the_reason() -> None:
     with pytest.raises(BackendError, match=r"DENIED.*not ready"):
         b.arm()
     assert len(port.sent) == 1  # refused once, not sent again
+
+
+class ModePort(AckLessPort):
+    """Every COMMAND_ACK lost; DO_SET_MODE takes effect (``obeys``) or not, as the
+    heartbeat then shows."""
+
+    def __init__(self, clock: ManualClock, obeys: bool) -> None:
+        super().__init__(clock, arms=False)
+        self.obeys = obeys
+        self.custom_mode = int(self.dialect.set_mode_params("AUTO.LOITER")[1]) << 16
+
+    def command_result(self, command: int, params: tuple[float, ...], timeout_s: float = 3.0):
+        self.sent.append((command, params))
+        if command == mavlink2.MAV_CMD_DO_SET_MODE and self.obeys:
+            self.custom_mode = int(params[1]) << 16 | int(params[2]) << 24
+        return None
+
+    def heartbeat(self) -> tuple[Any, float]:
+        return SimpleNamespace(base_mode=0, custom_mode=self.custom_mode), self.clock.now_s()
+
+
+@pytest.mark.parametrize("obeys", [True, False])
+def test_a_mode_change_without_ack_asks_the_heartbeat(obeys: bool) -> None:
+    """An outside review: at 20 % loss each way all three ACKs of DO_SET_MODE are lost
+    about 4.7 % of the time, and the flight aborted although the mode had changed."""
+    port = ModePort(ManualClock(), obeys)
+    b = _backend(port)
+    if obeys:
+        b.set_mode("OFFBOARD")
+        assert b._mode_name() == "OFFBOARD"
+    else:
+        with pytest.raises(BackendError, match="heartbeat does not report mode OFFBOARD"):
+            b.set_mode("OFFBOARD", timeout_s=1.0)
+    assert [c for c, _ in port.sent] == [mavlink2.MAV_CMD_DO_SET_MODE]
