@@ -22,6 +22,7 @@ from typing import Any
 
 from rhtl import keys
 from rhtl.lockstep import PLANNER_DONE_SEQ, PlannerAck
+from rhtl.publisher_lock import put_with_source
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +64,7 @@ class PlannerLockstep:
         if ack == self._last:
             return
         self._last = ack
-        self._pub.put(ack.to_bytes())
+        put_with_source(self._pub, ack.to_bytes(), self.answers_sent)
         self.answers_sent += 1
 
     def undeclare(self) -> None:

@@ -52,6 +52,7 @@ from rhtl.clock import ExtrapolatingFollowerClock
 from rhtl.lockstep import LockstepAck, StepTick, never_s
 from rhtl.messages import MocapPose, decode_sample
 from rhtl.pose_stream import PoseStream
+from rhtl.publisher_lock import PublisherLock, put_with_source
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +92,7 @@ class LockstepResponder:
             congestion_control=zenoh.CongestionControl.BLOCK,
             express=True,
         )
+        self._step_source = PublisherLock(keys.lockstep_step(vehicle))
         self._sub: Any = session.declare_subscriber(keys.lockstep_step(vehicle), self._on_step)
 
     # ------------------------------------------------------------------ wiring
@@ -186,6 +188,8 @@ class LockstepResponder:
 
     # ------------------------------------------------------------------ steps
     def _on_step(self, sample: Any) -> None:
+        if not self._step_source.admit(sample):
+            return
         step = decode_sample(sample, StepTick.from_bytes, "step tick", log)
         if step is None:
             return
@@ -211,7 +215,8 @@ class LockstepResponder:
         if self._poses is not None and step.pose_seq > self._pose_seq_done:
             return False  # its pose is still on its way (another callback thread)
         self._pending = None
-        self.sim_clock.update(step.t_s, 0.0)
+        if not self.sim_clock.update(step.t_s, 0.0):
+            return False  # refused as a jump: never answered, so the world cannot skip ahead
         if self._tick_s is None or step.t_s > self._tick_s:
             self._tick_s = step.t_s
             self._answer()
@@ -245,7 +250,7 @@ class LockstepResponder:
         if ack == self._last and not resend:
             return
         self._last = ack
-        self._pub.put(ack.to_bytes())
+        put_with_source(self._pub, ack.to_bytes(), self.acks_sent)
         self.acks_sent += 1
 
     def close(self) -> None:
@@ -255,7 +260,9 @@ class LockstepResponder:
                 self._fi.on_schedule = None
             if self._tick_s is not None:
                 with contextlib.suppress(Exception):  # the session may be closing
-                    self._pub.put(LockstepAck(self._tick_s, never_s()).to_bytes())
+                    put_with_source(
+                        self._pub, LockstepAck(self._tick_s, never_s()).to_bytes(), self.acks_sent
+                    )
         self._sub.undeclare()
         self._pub.undeclare()
 

@@ -170,17 +170,19 @@ class FollowerClock(_ConditionClock):
         self._last_tick_wall = time.monotonic()
         self.ticks_refused = 0
 
-    def update(self, t_s: float, speed: float = 1.0) -> None:
+    def update(self, t_s: float, speed: float = 1.0) -> bool:
+        """Take a tick; False (counted, logged) if it was refused as a jump."""
         why = tick_refused(self._t if self._started.is_set() else None, t_s)
         if why and t_s != self._t:
             self.ticks_refused += 1
             if self.ticks_refused in (1, 10, 100) or self.ticks_refused % 1000 == 0:
                 log.warning("%s: refused (%d so far)", why, self.ticks_refused)
-            return
+            return False
         self.speed = speed
         self._last_tick_wall = time.monotonic()
         self._started.set()
         self._set(t_s)
+        return True
 
     def wait_started(self, timeout_wall_s: float) -> bool:
         """Wait (wall time) for the first tick; True if it came."""
@@ -238,19 +240,21 @@ class ExtrapolatingFollowerClock:
         self._closed = threading.Event()
         self.ticks_refused = 0
 
-    def update(self, t_s: float, speed: float = 1.0) -> None:
+    def update(self, t_s: float, speed: float = 1.0) -> bool:
+        """Take a tick; False (counted, logged) if it was refused as a jump."""
         with self._lock:
             why = tick_refused(self._tick_t if self._started.is_set() else None, t_s)
             if why and t_s != self._tick_t:
                 self.ticks_refused += 1
                 if self.ticks_refused in (1, 10, 100) or self.ticks_refused % 1000 == 0:
                     log.warning("%s: refused (%d so far)", why, self.ticks_refused)
-                return
+                return False
             if t_s >= self._tick_t:
                 self._tick_t = t_s
                 self._tick_wall = time.monotonic()
                 self.speed = speed
         self._started.set()
+        return True
 
     def wait_started(self, timeout_wall_s: float) -> bool:
         return self._started.wait(timeout_wall_s)

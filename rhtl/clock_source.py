@@ -7,6 +7,7 @@ from typing import Any
 from rhtl import keys
 from rhtl.clock import ExtrapolatingFollowerClock
 from rhtl.messages import ClockTick, MessageError
+from rhtl.publisher_lock import PublisherLock
 
 
 def follow_sim_clock(
@@ -16,8 +17,11 @@ def follow_sim_clock(
     messages on zenoh, and the subscriber feeding it (keep it referenced while the clock
     is used). Raises ``TimeoutError`` when no tick arrives within ``timeout_wall_s``."""
     clock = ExtrapolatingFollowerClock(stall_wall_s=stall_wall_s)
+    source = PublisherLock(keys.sim_clock())  # one world: a second clock is refused
 
     def on_tick(sample: Any) -> None:
+        if not source.admit(sample):
+            return
         try:
             tick = ClockTick.from_bytes(sample.payload.to_bytes())
         except MessageError:

@@ -55,6 +55,7 @@ interface (:mod:`onboard.lockstep_responder`) and the planner
 
 from __future__ import annotations
 
+import logging
 import math
 import struct
 import threading
@@ -70,6 +71,9 @@ _ACK = struct.Struct("<4sBxxxddq")
 _PLANNER_ACK = struct.Struct("<4sBxxxqq")
 _STEP = struct.Struct("<4sBxxxdqq")
 _MAX_SEQ = 2**62
+_T_EPS_S = 1e-9  # ticks travel as doubles: an honest answer repeats the tick exactly
+
+log = logging.getLogger(__name__)
 PLANNER_DONE_SEQ = _MAX_SEQ  # command_seq of a planner that has finished: never wait for it
 _NEVER_S = MAX_TIME_S  # next_due_s of a participant with nothing scheduled
 
@@ -197,10 +201,33 @@ class StepBarrier:
         self._planner: PlannerAck | None = None
         self.waits = 0  # ticks at which the SITL had to wait for someone
         self.wait_wall_s = 0.0
+        # what the SITL has published so far (:meth:`published`): an answer for a later tick
+        # or frame cannot be honest and is refused (one such answer once switched the wait
+        # off for good, since answers only grow)
+        self._horizon_t_s = -math.inf
+        self._horizon_frame_seq = -1
+        self.answers_refused = 0
+
+    def published(self, t_s: float, frame_seq: int | None = None) -> None:
+        """The SITL is about to publish tick ``t_s`` (and frame ``frame_seq``): answers up to
+        these are possible from now on. Call before the step's messages go out."""
+        with self._cond:
+            self._horizon_t_s = max(self._horizon_t_s, t_s)
+            if frame_seq is not None:
+                self._horizon_frame_seq = max(self._horizon_frame_seq, frame_seq)
+
+    def _refuse(self, what: str) -> None:
+        self.answers_refused += 1
+        if self.answers_refused in (1, 10, 100) or self.answers_refused % 1000 == 0:
+            log.warning("lockstep: %s not published yet: refused (%d so far)", what,
+                        self.answers_refused)  # fmt: skip
 
     # ------------------------------------------------------------------ answers
     def onboard_ack(self, ack: LockstepAck) -> None:
         with self._cond:
+            if ack.done_t_s > self._horizon_t_s + _T_EPS_S:
+                self._refuse(f"an onboard answer for t={ack.done_t_s:g} s")
+                return
             old = self._onboard
             if old is None or ack.done_t_s >= old.done_t_s:
                 self._onboard = ack
@@ -208,11 +235,17 @@ class StepBarrier:
 
     def vision_observed(self, frame_seq: int) -> None:
         with self._cond:
+            if frame_seq > self._horizon_frame_seq:
+                self._refuse(f"an observation of frame {frame_seq}")
+                return
             self._vision_seq = max(self._vision_seq, frame_seq)
             self._cond.notify_all()
 
     def planner_answered(self, ack: PlannerAck) -> None:
         with self._cond:
+            if ack.frame_seq > self._horizon_frame_seq:
+                self._refuse(f"a planner answer for frame {ack.frame_seq}")
+                return
             old = self._planner
             if old is None:
                 self._planner = ack

@@ -58,7 +58,7 @@ from rhtl.clock import ManualClock
 from rhtl.lockstep import LockstepAck, PlannerAck, StepBarrier, StepTick
 from rhtl.messages import CameraFrame, ClockTick, MocapPose, Observation, decode_sample
 from rhtl.mission import Mission
-from rhtl.publisher_lock import put_with_source
+from rhtl.publisher_lock import PublisherLock, put_with_source
 from sitl.ardupilot_dialect import ArduPilotDialect
 from sitl.autopilot import AutopilotCore, AutopilotSettings
 from sitl.controller import CascadeController
@@ -225,6 +225,10 @@ class Simulation:
                 join_timeout_wall_s=options.lockstep_join_timeout_wall_s,
                 join=("onboard", "planner") if options.lockstep_join else (),
             )
+            self._answer_sources = {
+                who: PublisherLock(f"the lockstep answers of {who}")
+                for who in ("onboard", "planner", "vision")
+            }
             self._pub_step = session.declare_publisher(
                 keys.lockstep_step(options.vehicle_name),
                 congestion_control=zenoh.CongestionControl.BLOCK,
@@ -249,20 +253,29 @@ class Simulation:
             put_with_source(self._pub_mocap, pose.to_bytes(), pose.seq)
 
     # ------------------------------------------------------------------ lockstep
+    # each answer stream is locked to its first publisher (rhtl.publisher_lock), and the
+    # barrier refuses answers for ticks and frames not published yet: one forged answer
+    # from the future once switched the wait off for good
     def _on_ack(self, sample: zenoh.Sample) -> None:
         assert self.barrier is not None
+        if not self._answer_sources["onboard"].admit(sample):
+            return
         ack = decode_sample(sample, LockstepAck.from_bytes, "lockstep ack", log)
         if ack is not None:
             self.barrier.onboard_ack(ack)
 
     def _on_planner_ack(self, sample: zenoh.Sample) -> None:
         assert self.barrier is not None
+        if not self._answer_sources["planner"].admit(sample):
+            return
         ack = decode_sample(sample, PlannerAck.from_bytes, "lockstep planner ack", log)
         if ack is not None:
             self.barrier.planner_answered(ack)
 
     def _on_observation(self, sample: zenoh.Sample) -> None:
         assert self.barrier is not None
+        if not self._answer_sources["vision"].admit(sample):
+            return
         obs = decode_sample(sample, Observation.from_bytes, "lockstep observation", log)
         if obs is not None:
             self.barrier.vision_observed(obs.frame_seq)
@@ -294,6 +307,8 @@ class Simulation:
         with self._lock:
             self.frame_seq_this_step = None
             t = self.step_physics()
+            if self.barrier is not None:
+                self.barrier.published(t)  # answers up to t are possible from here on
             self.step_io(t)
             if self.barrier is not None:
                 self.server.send_step_marker(t)
@@ -341,10 +356,12 @@ class Simulation:
     def publish_clock(self, t: float) -> None:
         if self._pub_clock is not None:
             speed = 0.0 if self.options.lockstep else (self.options.speed or 0.0)
-            self._pub_clock.put(ClockTick(t_s=t, speed=speed).to_bytes())
+            put_with_source(self._pub_clock, ClockTick(t_s=t, speed=speed).to_bytes(), self.steps)
         if self._pub_step is not None:
             pose_seq = -1 if self.last_mocap is None else self.last_mocap.seq
-            self._pub_step.put(StepTick(t, pose_seq, self._last_frame_seq).to_bytes())
+            put_with_source(
+                self._pub_step, StepTick(t, pose_seq, self._last_frame_seq).to_bytes(), self.steps
+            )
 
     def service_mavlink(self) -> None:
         """Answer MAVLink that arrived since the last step, at the current simulated time."""
@@ -371,6 +388,8 @@ class Simulation:
         if self._pub_frame is not None:
             frame = CameraFrame(t_s=t, seq=seq, intrinsics=self.renderer.intrinsics, image_bgr=img)
             data = frame.to_bytes()
+            if self.barrier is not None:
+                self.barrier.published(t, seq)
             self._pub_frame.put(data)
             if self.barrier is not None:
                 self._last_frame_bytes = data
@@ -447,6 +466,7 @@ class Simulation:
                 else {
                     "waits": self.barrier.waits,
                     "wait_wall_s": round(self.barrier.wait_wall_s, 3),
+                    "answers_refused": self.barrier.answers_refused,
                 },
             }
         raise ValueError(f"unknown op {op!r} (expected truth, faults or stats)")

@@ -63,6 +63,7 @@ def test_planner_gate_while_the_vehicle_waits_for_a_decision() -> None:
     arrived and no newer command was taken; a taken command or a finished planner ends it,
     and a command the onboard ack does not show yet makes it wait for onboard."""
     b = StepBarrier(("onboard", "vision", "planner"))
+    b.published(1e6, 10**6)  # the SITL published far ahead: only the gates are tested
     b.onboard_ack(LockstepAck(1.0, 1.02, awaiting_seq=-1))  # a move under way
     b.vision_observed(30)
     assert b.missing(1.004, 30) == ()  # not joined: never waited for
@@ -94,6 +95,7 @@ def test_joins_hold_the_world_before_the_first_answers() -> None:
     """rhtl run: no step before the flight interface has answered; before the take-off
     (awaiting 0) every tick waits for a planner command, frame or not."""
     b = StepBarrier(("onboard", "planner"), join=("onboard", "planner"))
+    b.published(1e6, 10**6)  # the SITL published far ahead: only the gates are tested
     assert b.missing(0.004, None) == ("onboard",)
     b.onboard_ack(LockstepAck(0.004, 0.004, awaiting_seq=-1))  # starting up
     assert b.missing(0.004, None) == ()
@@ -111,6 +113,7 @@ def test_joins_hold_the_world_before_the_first_answers() -> None:
 
 def test_onboard_gate_waits_only_when_something_is_due() -> None:
     b = StepBarrier(("onboard",))
+    b.published(1e6, 10**6)  # the SITL published far ahead: only the gates are tested
     assert b.missing(0.0, None) == ()  # not joined yet: not waited for
     b.onboard_ack(LockstepAck(done_t_s=0.0, next_due_s=0.02))
     assert b.missing(0.004, None) == ()  # nothing due before 0.02
@@ -125,12 +128,14 @@ def test_onboard_gate_waits_only_when_something_is_due() -> None:
 
 def test_arrival_pending_blocks_every_tick() -> None:
     b = StepBarrier(("onboard",))
+    b.published(1e6, 10**6)  # the SITL published far ahead: only the gates are tested
     b.onboard_ack(LockstepAck(done_t_s=5.0, next_due_s=5.0))  # waiting for a decision
     assert b.missing(5.004, None) == ("onboard",)
 
 
 def test_vision_gate_on_camera_ticks_only() -> None:
     b = StepBarrier(("onboard", "vision"))
+    b.published(1e6, 10**6)  # the SITL published far ahead: only the gates are tested
     b.onboard_ack(LockstepAck(0.0, never_s()))
     assert b.missing(0.1, None) == ()
     assert b.missing(0.1, 3) == ("vision",)
@@ -146,6 +151,7 @@ def test_timeout_names_who_did_not_answer() -> None:
         join_timeout_wall_s=1.0,
         monotonic=FakeMonotonic(),
     )
+    b.published(1e6, 10**6)  # the SITL published far ahead: only the gates are tested
     b.onboard_ack(LockstepAck(0.0, 0.02))
     with pytest.raises(LockstepTimeout) as exc:
         b.wait(0.02, 7, threading.Event())
@@ -155,6 +161,7 @@ def test_timeout_names_who_did_not_answer() -> None:
 
 def test_wait_returns_when_the_answer_arrives_and_republishes_meanwhile() -> None:
     b = StepBarrier(("onboard",), timeout_wall_s=5.0)
+    b.published(1e6, 10**6)  # the SITL published far ahead: only the gates are tested
     b.onboard_ack(LockstepAck(0.0, 0.02))
     calls: list[int] = []
 
@@ -321,3 +328,21 @@ def test_responder_applies_a_step_only_once_its_pose_is_handled() -> None:
     poses.on_pose(MocapPose(0.004, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), 7))
     assert handled == [6, 7]
     assert s.pub.sent == [LockstepAck(0.004, 0.004)] and r.sim_clock.now_s() == 0.004
+
+
+def test_answers_for_ticks_and_frames_not_published_are_refused() -> None:
+    """An outside review: one onboard answer with done_t_s = 1e10 (or an observation of frame
+    2**62) switched the wait off for good, since the barrier keeps the largest answers."""
+    b = StepBarrier(("onboard", "vision", "planner"))
+    b.published(1.0, 3)
+    b.onboard_ack(LockstepAck(done_t_s=1.0, next_due_s=1.0, awaiting_seq=-1))  # joined
+    b.vision_observed(3)
+    b.onboard_ack(LockstepAck(done_t_s=1e10, next_due_s=1e10, awaiting_seq=-1))
+    b.vision_observed(2**62)
+    b.planner_answered(PlannerAck(frame_seq=2**62, command_seq=0))
+    assert b.answers_refused == 3
+    b.published(2.0, 4)
+    assert "onboard" in b.missing(2.0, 4) and "vision" in b.missing(2.0, 4)
+    b.onboard_ack(LockstepAck(done_t_s=2.0, next_due_s=2.0, awaiting_seq=-1))
+    b.vision_observed(4)
+    assert b.missing(2.0, 4) == ()

@@ -39,7 +39,7 @@ from rhtl.camera_model import CameraModel
 from rhtl.lockstep import StepTick
 from rhtl.messages import CameraFrame, MessageError, MocapPose, Observation, decode_sample
 from rhtl.mission import Mission
-from rhtl.publisher_lock import PublisherLock
+from rhtl.publisher_lock import PublisherLock, put_with_source
 from vision.classifier import CellClassifier, ClassifierParams
 from vision.color_table import ColorTable
 from vision.fusion import CellFusion
@@ -176,6 +176,7 @@ class VisionProcess:
         self._frame_pose_seq: dict[int, int] = {}
         self._pose_seq_in = -1
         if self.settings.lockstep:
+            self._step_source = PublisherLock(f"{keys.lockstep_step(v)} (vision)")
             self._subs.append(session.declare_subscriber(keys.lockstep_step(v), self._on_step))
 
     # ------------------------------------------------------------------ zenoh callbacks
@@ -198,6 +199,8 @@ class VisionProcess:
                 self._cond.notify_all()
 
     def _on_step(self, sample: zenoh.Sample) -> None:
+        if not self._step_source.admit(sample):
+            return
         step = decode_sample(sample, StepTick.from_bytes, "step tick", log)
         if step is None or step.frame_seq < 0:
             return
@@ -288,7 +291,7 @@ class VisionProcess:
             self.stats.frames_bad += 1
             log.warning("frame at t=%.3f s not classified: %s", frame.t_s, exc)
             obs = Observation(t_s=frame.t_s, frame_seq=frame.seq, vehicle_cell=None, cells=())
-        self._pub.put(obs.to_bytes())
+        put_with_source(self._pub, obs.to_bytes(), self.stats.observations_out)
         self.stats.observations_out += 1
 
     def _wait_for_late_pose(self, t_s: float) -> MocapPose | None:
