@@ -30,6 +30,7 @@ from ground_station.planner.ltl.external import (
     NeverClaimError,
     run_external,
 )
+from rhtl.cli_options import positive_seconds
 from rhtl.cli_usage import OneLineParser
 
 log = logging.getLogger(__name__)
@@ -77,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--timeout",
-        type=float,
+        type=positive_seconds,
         default=30.0,
         metavar="S",
         help="timeout for an external translator in seconds (default 30)",

@@ -29,6 +29,7 @@ import time
 
 from ground_station.grid_world import GridWorld, TimedTriggerError
 from ground_station.planner.controller import HEURISTICS, RecedingHorizonController, Unsatisfiable
+from rhtl.cli_options import int_in, number_in, seed
 from rhtl.cli_usage import OneLineParser
 from rhtl.fleet import load_fleet
 from rhtl.mission import MissionError
@@ -42,7 +43,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("mission", help="mission TOML file")
     p.add_argument(
-        "--steps", type=int, required=True, help="number of planner steps (step 0 is the start)"
+        "--steps",
+        type=int_in(1, 10**7, "a number of steps"),
+        required=True,
+        help="number of planner steps (step 0 is the start)",
     )
     p.add_argument(
         "--heuristic",
@@ -51,11 +55,11 @@ def _parser() -> argparse.ArgumentParser:
         help="adaptive (default: known-map shortest paths) or manhattan (the paper)",
     )
     p.add_argument(
-        "--seed", type=int, default=0, help="world seed (the grid world is deterministic; echoed)"
+        "--seed", type=seed, default=0, help="world seed (the grid world is deterministic; echoed)"
     )
     p.add_argument(
         "--step-s",
-        type=float,
+        type=number_in(0.0, 3600.0, "number of seconds", above=True),
         default=None,
         help="nominal seconds per step, to map appear = { at_s = t } to a step",
     )
@@ -75,9 +79,6 @@ def _finite(x: float) -> float | None:
 
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
-    if args.steps < 1:
-        _err(f"--steps: expected a positive integer, got {args.steps}")
-        return EXIT_BAD_INPUT
     if args.plot:
         from rhtl.cli_usage import unwritable
 
@@ -85,9 +86,6 @@ def main(argv: list[str]) -> int:
         if why:
             _err(f"--plot {args.plot}: {why}")
             return EXIT_BAD_INPUT
-    if args.step_s is not None and not args.step_s > 0:
-        _err(f"--step-s: expected a positive number of seconds, got {args.step_s}")
-        return EXIT_BAD_INPUT
     try:
         fleet = load_fleet(args.mission)
         if fleet.is_fleet:

@@ -42,6 +42,7 @@ from ground_station.mission_runner import (
     sensed_window,
 )
 from ground_station.recording_reader import Recording, RecordingError, read_recording
+from rhtl.cli_options import MAX_SPEED, number_in, tcp_port
 from rhtl.cli_usage import OneLineParser
 from rhtl.grid import Cell
 from rhtl.messages import MocapPose, Observation
@@ -265,7 +266,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument(
         "--live",
         nargs="?",
-        type=int,
+        type=tcp_port,
         const=LIVE_PORT,
         metavar="PORT",
         help=f"serve the recording over Foxglove WebSocket while replaying (default port {LIVE_PORT})",
@@ -278,7 +279,7 @@ def main(argv: list[str]) -> int:
     )
     ap.add_argument(
         "--live-speed",
-        type=float,
+        type=number_in(0.0, MAX_SPEED, "replay speed", above=True),
         default=1.0,
         metavar="X",
         help="with --live: replay X times faster than recorded (default 1)",

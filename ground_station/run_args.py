@@ -15,7 +15,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ground_station.errors import GroundStationError
-from rhtl.cli_options import Speed, parse_speed, positive_seconds, tcp_port
+from rhtl.cli_options import (
+    Speed,
+    int_in,
+    parse_speed,
+    positive_seconds,
+    rate_hz,
+    seed,
+    tcp_port,
+)
 from rhtl.cli_usage import OneLineParser
 
 CAMERA_RATE_HZ = (
@@ -63,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--record", type=Path, metavar="DIR", help="run directory (default runs/<timestamp>)"
     )
     ap.add_argument("--heuristic", choices=("adaptive", "manhattan"), default="adaptive")
-    ap.add_argument("--seed", type=int, help="SITL seed")
+    ap.add_argument("--seed", type=seed, help="SITL seed")
     ap.add_argument(
         "--zenoh-listen",
         metavar="LOCATOR",
@@ -118,14 +126,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--camera-rate",
-        type=positive_seconds,
+        type=rate_hz,
         default=CAMERA_RATE_HZ,
         metavar="HZ",
         help=f"SITL camera frames per simulated second (default {CAMERA_RATE_HZ:g})",
     )
     ap.add_argument(
         "--frame-every",
-        type=int,
+        type=int_in(0, 10**6, "a frame count"),
         default=10,
         help="record every N-th camera frame (default 10; 0 records none and does not subscribe to frames)",
     )

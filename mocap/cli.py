@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 from mocap.backend import MocapBackend, MocapConnectError
 from rhtl import keys
-from rhtl.cli_options import add_vehicle_option, add_zenoh_options
+from rhtl.cli_options import add_vehicle_option, add_zenoh_options, positive_seconds
 from rhtl.mocap_urls import MocapUrl, MocapUrlError, parse_mocap_url, require_extra
 
 log = logging.getLogger(__name__)
@@ -50,7 +50,7 @@ def _parser() -> argparse.ArgumentParser:
     add_vehicle_option(p)
     p.add_argument(
         "--connect-timeout-s",
-        type=float,
+        type=positive_seconds,
         default=10.0,
         help="give up on the system after this many seconds (default 10)",
     )

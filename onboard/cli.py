@@ -36,7 +36,7 @@ from typing import Any
 from onboard.cli_usage import OneLineParser, UsageError, add_identity_options
 from onboard.identity import COMPID_ONBOARD, IdentityError, MavIdentity
 from onboard.server import HOLD_AFTER_S, PLANNER_TIMEOUT_S
-from rhtl.cli_options import add_vehicle_option, add_zenoh_options, positive_seconds
+from rhtl.cli_options import CEILING_M, add_vehicle_option, add_zenoh_options, positive_seconds
 from rhtl.fleet import load_vehicle_mission
 from rhtl.mission import Mission, MissionError, require_flight_triggers
 
@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="autopilot heartbeat silence that counts as a lost link (default 1.5)",
     )  # fmt: skip
     g.add_argument("--skip-preflight", action="store_true", help="take off without the checks")
-    g.add_argument("--ceiling-m", type=float, default=3.0, help="room height for the checks")
+    g.add_argument("--ceiling-m", type=CEILING_M, default=3.0, help="room height for the checks")
     g.add_argument(
         "--setpoint-on-pose", action="store_true",
         help="compute a setpoint on each motion-capture pose (the 50 Hz tick fills gaps)",

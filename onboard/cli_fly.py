@@ -27,7 +27,13 @@ from pathlib import Path
 from typing import Any
 
 from onboard.errors import OnboardError
-from rhtl.cli_options import add_vehicle_option, add_zenoh_options
+from rhtl.cli_options import (
+    MAX_SPEED,
+    add_vehicle_option,
+    add_zenoh_options,
+    number_in,
+    positive_seconds,
+)
 from rhtl.grid import Cell, Grid
 from rhtl.mission import Mission, MissionError, load_mission, require_flight_triggers
 from rhtl.zenoh_config import make_config
@@ -87,7 +93,12 @@ def _parser() -> argparse.ArgumentParser:
         metavar="URL",
         help="udpin://0.0.0.0:14540, udpout://H:P, tcp://H:P, serial:///dev/X:BAUD",
     )
-    p.add_argument("--speed", type=float, default=1.0, help="SITL real-time factor (with --sitl)")
+    p.add_argument(
+        "--speed",
+        type=number_in(0.0, MAX_SPEED, "real-time factor", above=True),
+        default=1.0,
+        help="SITL real-time factor (with --sitl)",
+    )
     p.add_argument(
         "--sitl-autopilot", choices=("px4", "ardupilot"), default="px4", help="SITL flavour"
     )
@@ -111,7 +122,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--timeout",
-        type=float,
+        type=positive_seconds,
         default=60.0,
         help="wall seconds to wait for the SITL, clock and mocap",
     )

@@ -8,6 +8,7 @@ import argparse
 
 from onboard.errors import OnboardError
 from onboard.identity import COMPID_GROUND, DEFAULT_SYSID, IdentityError, MavIdentity
+from rhtl.cli_options import int_in
 
 
 class UsageError(OnboardError, ValueError):
@@ -23,11 +24,11 @@ def add_identity_options(p: argparse.ArgumentParser, compid: int = COMPID_GROUND
     """``--mav-sysid`` / ``--mav-compid``; ``compid`` is the default component id (190 on the
     ground, :data:`onboard.identity.COMPID_ONBOARD` for ``rhtl onboard``)."""
     p.add_argument(
-        "--mav-sysid", type=int, default=DEFAULT_SYSID,
+        "--mav-sysid", type=int_in(1, 255, "a MAVLink system id"), default=DEFAULT_SYSID,
         help=f"rhtl's MAVLink system id (default {DEFAULT_SYSID}; never QGroundControl's 255)",
     )  # fmt: skip
     p.add_argument(
-        "--mav-compid", type=int, default=compid,
+        "--mav-compid", type=int_in(1, 255, "a MAVLink component id"), default=compid,
         help=f"rhtl's MAVLink component id (default {compid})",
     )  # fmt: skip
 

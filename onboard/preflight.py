@@ -45,7 +45,13 @@ from onboard.dialect import (
 from onboard.identity import MavIdentity
 from onboard.mavlink_backend import MavlinkBackend
 from onboard.start_sequence import StartSequence
-from rhtl.cli_options import add_vehicle_option
+from rhtl.cli_options import (
+    CEILING_M,
+    add_vehicle_option,
+    milliseconds,
+    number_in,
+    positive_seconds,
+)
 
 log = logging.getLogger(__name__)
 
@@ -263,14 +269,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--altitude-m",
-        type=float,
+        type=number_in(0.0, 100.0, "altitude in metres", above=True),
         default=None,
         help="mission altitude (default 1.2, or the mission's)",
     )
-    p.add_argument("--ceiling-m", type=float, default=3.0, help="height of the room (default 3.0)")
+    p.add_argument(
+        "--ceiling-m", type=CEILING_M, default=3.0, help="height of the room (default 3.0)"
+    )
     p.add_argument(
         "--mocap-latency-ms",
-        type=float,
+        type=milliseconds,
         default=10.0,
         help="motion capture to autopilot latency (default 10)",
     )
@@ -283,7 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="forward motion capture from this zenoh peer while checking (repeatable)",
     )
     add_vehicle_option(p)
-    p.add_argument("--timeout", type=float, default=15.0, help="seconds to wait for the autopilot")
+    p.add_argument(
+        "--timeout", type=positive_seconds, default=15.0, help="seconds to wait for the autopilot"
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     add_identity_options(p)
     return p  # fmt: skip

@@ -35,6 +35,7 @@ from onboard.cli_usage import OneLineParser, UsageError, add_identity_options, i
 from onboard.identity import MavIdentity
 from onboard.mavlink_backend import signing_key_bytes
 from onboard.mavlink_port import MavlinkPort
+from rhtl.cli_options import positive_seconds
 from rhtl.clock import Clock, WallClock
 
 SIGNING_EPOCH_S = 1420070400  # 2015-01-01 00:00 UTC
@@ -126,7 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--disable", action="store_true", help="clear the key instead (sent signed with --key)"
     )
     add_identity_options(s)
-    s.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the autopilot")
+    s.add_argument(
+        "--timeout", type=positive_seconds, default=10.0, help="seconds to wait for the autopilot"
+    )
     return p  # fmt: skip
 
 

@@ -222,13 +222,8 @@ class _FleetParser(_Parser):
             if key not in e:
                 raise self.fail(f"{path}.{key}", "missing key")
         start = self.cell(e["start"], f"{path}.start", grid)
-        sensing = self.pair(e["sensing"], f"{path}.sensing")
-        for axis, n in zip("xy", sensing, strict=True):
-            if n <= 1 or n % 2 == 0:
-                raise self.fail(
-                    f"{path}.sensing", f"expected odd window sizes > 1, got {n} along {axis}"
-                )
-        altitude = self.number(e.get("altitude_m", 1.0), f"{path}.altitude_m", positive=True)
+        sensing = self.sensing(e["sensing"], f"{path}.sensing")
+        altitude = self.altitude(e.get("altitude_m", 1.0), f"{path}.altitude_m")
         formula = e.get("global")
         if formula is not None and (not isinstance(formula, str) or not formula.strip()):
             raise self.fail(

@@ -29,7 +29,7 @@ from rhtl.camera_model import CameraModel, CameraSpec, default_intrinsics
 from rhtl.camera_table import parse_camera
 from rhtl.colors import MissionColors, check_camera_colors, default_colors, parse_colors
 from rhtl.grid import Cell, Grid
-from rhtl.messages import CameraIntrinsics
+from rhtl.messages import MAX_POS_M, CameraIntrinsics
 from rhtl.mission_fields import (
     PROPOSITION_RE,
     RESERVED_NAMES,
@@ -193,6 +193,9 @@ def require_flight_triggers(mission: Mission) -> None:
 MAX_GRID_SIDE = 100  # cells along an axis: the SITL renders and the planner products scale
 MAX_GRID_CELLS = 4096  # with the cell count (2000 x 2000 once ran at 2 % of real time)
 MAX_SENSING = 15  # window side, in cells
+MAX_CELL_M = 100.0  # an outdoor grid's cells are metres to tens of metres
+MAX_EXTENT_M = MAX_POS_M  # the whole grid within the poses' wire bound (rhtl.messages)
+MAX_ALTITUDE_M = 100.0  # the camera model's and the autopilot's (PX4 RTL_RETURN_ALT <= 150)
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -282,6 +285,21 @@ class _Parser(FieldReader):
         reader.unknown_keys(other, {"colors"}, "")
         return reader, reader.table(other, "colors", "[colors]")
 
+    def sensing(self, value: Any, path: str) -> tuple[int, int]:
+        """A sensing window (``[vehicle]`` and each ``[[vehicles]]`` entry): odd sides > 1,
+        at most :data:`MAX_SENSING` cells."""
+        sensing = self.pair(value, path)
+        if max(sensing) > MAX_SENSING:
+            raise self.fail(path, f"{list(sensing)}: at most {MAX_SENSING} cells a side")
+        for axis, n in zip("xy", sensing, strict=True):
+            if n <= 1 or n % 2 == 0:
+                raise self.fail(path, f"expected odd window sizes > 1, got {n} along {axis}")
+        return sensing
+
+    def altitude(self, value: Any, path: str) -> float:
+        """A flight altitude (``[vehicle]`` and each ``[[vehicles]]`` entry of a fleet)."""
+        return self.number(value, path, positive=True, at_most=MAX_ALTITUDE_M)
+
     def grid(self, t: dict) -> Grid:
         self.unknown_keys(t, {"size", "cell_m", "origin_enu_m"}, "[grid]")
         if "size" not in t:
@@ -295,8 +313,18 @@ class _Parser(FieldReader):
                 f"{size[0]}x{size[1]} is too large: at most {MAX_GRID_SIDE} cells a side and "
                 f"{MAX_GRID_CELLS} cells in all",
             )
-        cell_m = self.number(t.get("cell_m", 0.6), "[grid].cell_m", positive=True)
+        cell_m = self.number(
+            t.get("cell_m", 0.6), "[grid].cell_m", positive=True, at_most=MAX_CELL_M
+        )
         origin = self.pair(t.get("origin_enu_m", [0.0, 0.0]), "[grid].origin_enu_m", of="number")
+        for i, o in enumerate(origin):
+            far = max(abs(o), abs(o + size[i] * cell_m))
+            if far > MAX_EXTENT_M:
+                raise self.fail(
+                    f"[grid].origin_enu_m[{i}]",
+                    f"the grid reaches {far:.3g} m from the motion-capture origin: at most "
+                    f"{MAX_EXTENT_M:g} m (origin + size x cell_m)",
+                )
         return Grid(size=size, cell_m=cell_m, origin_enu_m=origin)
 
     def static(self, t: dict, grid: Grid) -> tuple[tuple[str, tuple[Cell, ...]], ...]:
@@ -322,17 +350,8 @@ class _Parser(FieldReader):
             if key not in t:
                 raise self.fail(f"[vehicle].{key}", "missing key")
         start = self.cell(t["start"], "[vehicle].start", grid)
-        sensing = self.pair(t["sensing"], "[vehicle].sensing")
-        if max(sensing) > MAX_SENSING:
-            raise self.fail(
-                "[vehicle].sensing", f"{list(sensing)}: at most {MAX_SENSING} cells a side"
-            )
-        for axis, n in zip("xy", sensing, strict=True):
-            if n <= 1 or n % 2 == 0:
-                raise self.fail(
-                    "[vehicle].sensing", f"expected odd window sizes > 1, got {n} along {axis}"
-                )
-        altitude = self.number(t.get("altitude_m", 1.0), "[vehicle].altitude_m", positive=True)
+        sensing = self.sensing(t["sensing"], "[vehicle].sensing")
+        altitude = self.altitude(t.get("altitude_m", 1.0), "[vehicle].altitude_m")
         return Vehicle(start=start, sensing=sensing, altitude_m=altitude)
 
     def spec(self, t: dict, static_names: set[str]) -> Spec:

@@ -68,14 +68,23 @@ class FieldReader:
             raise self.fail(path, f"expected an integer >= {minimum}, got {value}")
         return value
 
-    def number(self, value: Any, path: str, positive: bool = False) -> float:
+    def number(
+        self, value: Any, path: str, positive: bool = False, at_most: float | None = None
+    ) -> float:
+        """A finite number (``positive``: above 0; ``at_most``: its absolute value at most
+        that, for magnitudes that the SITL, the camera model or the autopilot cannot take)."""
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(path, f"expected a number, got {kind(value)}")
+        if isinstance(value, int) and abs(value) > 1e300:  # float() of it would overflow
+            raise self.fail(path, f"expected a finite number, got {value:.3g}")
         x = float(value)
         if not math.isfinite(x):
             raise self.fail(path, f"expected a finite number, got {value}")
         if positive and x <= 0:
             raise self.fail(path, f"expected a positive number, got {value}")
+        if at_most is not None and abs(x) > at_most:
+            sign = "" if positive else "±"
+            raise self.fail(path, f"expected a number within {sign}{at_most:g}, got {value:g}")
         return x
 
     def numbers(

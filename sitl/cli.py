@@ -20,12 +20,23 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import threading
 import time
 
-from rhtl.cli_options import parse_speed
+from rhtl.cli_options import (
+    MAX_SECONDS,
+    int_in,
+    milliseconds,
+    number_in,
+    parse_speed,
+    positive_seconds,
+    probability,
+    rate_hz,
+    seed,
+)
 from rhtl.fleet import load_fleet
 from rhtl.lockstep import LockstepTimeout
 from rhtl.mission import MissionError, require_flight_triggers
@@ -58,7 +69,11 @@ def _window(text: str) -> tuple[float, float]:
     try:
         a, b = (float(x) for x in text.split(":"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected T0:T1 in seconds, got {text!r}") from None
+        a = b = math.nan
+    if not (0.0 <= a < b <= MAX_SECONDS):
+        raise argparse.ArgumentTypeError(
+            f"expected T0:T1 in seconds, 0 <= T0 < T1 <= {MAX_SECONDS:g}, got {text!r}"
+        )
     return (a, b)
 
 
@@ -66,7 +81,9 @@ def _vector3(text: str) -> tuple[float, float, float]:
     try:
         e, n, u = (float(x) for x in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected E,N,U in metres, got {text!r}") from None
+        e = n = u = math.nan
+    if not all(abs(c) <= 100.0 for c in (e, n, u)):  # NaN fails too
+        raise argparse.ArgumentTypeError(f"expected E,N,U in metres within ±100, got {text!r}")
     return (e, n, u)
 
 
@@ -87,14 +104,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--zenoh-listen", default="tcp/127.0.0.1:7447", help="zenoh locator to listen on, or 'none'"
     )
     p.add_argument("--speed", type=_speed, default=1.0, help="real-time factor, or 'max'")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--physics-hz", type=float, default=250.0)
+    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument("--physics-hz", type=number_in(100.0, 2000.0, "rate in Hz"), default=250.0)
     p.add_argument(
-        "--duration", type=float, default=None, help="stop after this many simulated seconds"
+        "--duration",
+        type=positive_seconds,
+        default=None,
+        help="stop after this many simulated seconds",
     )
     p.add_argument(
         "--max-lag-ms",
-        type=float,
+        type=number_in(0.0, math.inf, "number of milliseconds (or inf)"),
         default=50.0,
         help="behind schedule by more than this (wall ms), slow down instead of catching up; 'inf': always catch up",
     )
@@ -138,37 +158,45 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--lockstep-timeout",
-        type=float,
+        type=number_in(0.1, 3600.0, "number of seconds"),
         default=10.0,
         metavar="S",
         help="wall seconds a lockstep participant may stay silent before the run stops",
     )
     p.add_argument(
         "--lockstep-join-timeout",
-        type=float,
+        type=number_in(0.1, 3600.0, "number of seconds"),
         default=60.0,
         metavar="S",
         help="wall seconds to wait at t=0 for the participants' first answer",
     )
     p.add_argument("--no-camera", action="store_true", help="do not render camera frames")
-    p.add_argument("--camera-width", type=int, default=320)
-    p.add_argument("--camera-height", type=int, default=240)
+    p.add_argument("--camera-width", type=int_in(16, 4096, "a width in pixels"), default=320)
+    p.add_argument("--camera-height", type=int_in(16, 4096, "a height in pixels"), default=240)
     p.add_argument(
-        "--camera-rate", type=float, default=30.0, help="camera frames per simulated second"
+        "--camera-rate", type=rate_hz, default=30.0, help="camera frames per simulated second"
     )
-    p.add_argument("--mocap-rate", type=float, default=120.0)
-    p.add_argument("--mocap-noise-m", type=float, default=0.0005)
-    p.add_argument("--mocap-att-noise-rad", type=float, default=0.002)
-    p.add_argument("--mocap-latency-ms", type=float, default=5.0)
+    p.add_argument("--mocap-rate", type=rate_hz, default=120.0)
+    p.add_argument("--mocap-noise-m", type=number_in(0.0, 1.0, "noise in metres"), default=0.0005)
     p.add_argument(
-        "--mavlink-loss-in", type=float, default=0.0, help="drop probability towards the vehicle"
+        "--mocap-att-noise-rad", type=number_in(0.0, 1.0, "noise in radians"), default=0.002
+    )
+    p.add_argument("--mocap-latency-ms", type=milliseconds, default=5.0)
+    p.add_argument(
+        "--mavlink-loss-in",
+        type=probability,
+        default=0.0,
+        help="drop probability towards the vehicle",
     )
     p.add_argument(
-        "--mavlink-loss-out", type=float, default=0.0, help="drop probability from the vehicle"
+        "--mavlink-loss-out",
+        type=probability,
+        default=0.0,
+        help="drop probability from the vehicle",
     )
-    p.add_argument("--mavlink-latency-in-ms", type=float, default=0.0)
-    p.add_argument("--mavlink-latency-out-ms", type=float, default=0.0)
-    p.add_argument("--mocap-dropout-rate", type=float, default=0.0)
+    p.add_argument("--mavlink-latency-in-ms", type=milliseconds, default=0.0)
+    p.add_argument("--mavlink-latency-out-ms", type=milliseconds, default=0.0)
+    p.add_argument("--mocap-dropout-rate", type=probability, default=0.0)
     p.add_argument(
         "--mocap-dropout",
         type=_window,
@@ -193,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="E,N,U",
         help="the offset of --mocap-jump in metres, ENU (default 2,0,0)",
     )
-    p.add_argument("--camera-drop-rate", type=float, default=0.0)
+    p.add_argument("--camera-drop-rate", type=probability, default=0.0)
     return p
 
 
@@ -227,10 +255,11 @@ def main(argv: list[str]) -> int:
             att_noise_rad=args.mocap_att_noise_rad,
             latency_s=args.mocap_latency_ms / 1e3,
         )
-        if not args.max_lag_ms >= 0.0:
-            raise ValueError(f"--max-lag-ms {args.max_lag_ms}: expected >= 0 or inf")
-        if not 100.0 <= args.physics_hz <= 2000.0:
-            raise ValueError(f"--physics-hz {args.physics_hz}: expected 100..2000")
+        for flag, v in (("--camera-rate", args.camera_rate), ("--mocap-rate", args.mocap_rate)):
+            if v > args.physics_hz:
+                raise ValueError(
+                    f"{flag} {v:g}: at most --physics-hz ({args.physics_hz:g}), one sample a step"
+                )
         require_flight_triggers(mission)
         if args.lockstep and fleet.is_fleet:
             raise ValueError("--lockstep: one vehicle only (a fleet file was given)")
@@ -238,12 +267,6 @@ def main(argv: list[str]) -> int:
             raise ValueError("--lockstep-join needs --lockstep")
         if args.lockstep and args.zenoh_listen == "none":
             raise ValueError("--lockstep needs zenoh: its participants answer on it")
-        for flag, v in (
-            ("--lockstep-timeout", args.lockstep_timeout),
-            ("--lockstep-join-timeout", args.lockstep_join_timeout),
-        ):
-            if not 0.1 <= v <= 3600.0:
-                raise ValueError(f"{flag} {v}: expected 0.1..3600 s")
         if args.signing_key is not None and not args.signing_key:
             raise ValueError(
                 "--signing-key: expected a key (64 hex digits or a passphrase), got an empty string"

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from rhtl import keys
-from rhtl.cli_options import add_vehicle_option
+from rhtl.cli_options import add_vehicle_option, int_in, positive_seconds
 from rhtl.colors import hex_rgb
 from rhtl.grid import Cell
 from rhtl.messages import CameraFrame
@@ -254,8 +254,15 @@ def main(argv: list[str]) -> int:
     p.add_argument(
         "-o", "--output", type=Path, help="write the [colors] table here (default stdout)"
     )
-    p.add_argument("--count", type=int, default=90, help="live: frames to take (default 90)")
-    p.add_argument("--timeout-s", type=float, default=60.0, help="live: wall seconds (default 60)")
+    p.add_argument(
+        "--count",
+        type=int_in(1, 10**5, "a number of frames"),
+        default=90,
+        help="live: frames to take (default 90)",
+    )
+    p.add_argument(
+        "--timeout-s", type=positive_seconds, default=60.0, help="live: wall seconds (default 60)"
+    )
     p.add_argument(
         "--save", type=Path, metavar="DIR", help="live: keep the frames in --frames format"
     )

@@ -51,7 +51,7 @@ import numpy as np
 
 from rhtl import keys
 from rhtl.camera_model import CameraModel
-from rhtl.cli_options import add_vehicle_option, add_zenoh_options
+from rhtl.cli_options import add_vehicle_option, add_zenoh_options, int_in, rate_hz
 from rhtl.cli_usage import OneLineParser
 from rhtl.clock import Clock, EpochClock
 from rhtl.messages import CameraFrame, CameraIntrinsics
@@ -255,11 +255,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--size", help="resize to WIDTHxHEIGHT before publishing (e.g. 320x240)")
     p.add_argument(
         "--rate",
-        type=float,
+        type=rate_hz,
         help="at most this many frames a second (default: as the source delivers them)",
     )
     add_vehicle_option(p)
-    p.add_argument("--frames", type=int, help="stop after this many frames")
+    p.add_argument(
+        "--frames", type=int_in(1, 10**9, "a number of frames"), help="stop after this many frames"
+    )
     add_zenoh_options(p)
     return p
 

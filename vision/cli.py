@@ -26,7 +26,7 @@ import threading
 from pathlib import Path
 
 from rhtl import keys
-from rhtl.cli_options import add_vehicle_option, add_zenoh_options
+from rhtl.cli_options import add_vehicle_option, add_zenoh_options, int_in
 from rhtl.fleet import load_vehicle_mission
 from rhtl.messages import CameraIntrinsics
 from rhtl.mission import Mission, MissionError, require_camera
@@ -144,7 +144,12 @@ def process_main(argv: list[str]) -> int:
         "connect (to the SITL) learn it by gossip and reach us; two connect-only peers never meet",
     )
     add_vehicle_option(p)
-    p.add_argument("--fusion-frames", type=int, default=3, help="temporal vote window (frames)")
+    p.add_argument(
+        "--fusion-frames",
+        type=int_in(1, 100, "a number of frames"),
+        default=3,
+        help="temporal vote window (frames)",
+    )
     p.add_argument(
         "--lockstep",
         action="store_true",

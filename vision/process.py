@@ -164,19 +164,22 @@ class VisionProcess:
             congestion_control=zenoh.CongestionControl.BLOCK,
             express=True,
         )
-        self._worker = threading.Thread(target=self._run, name="vision-worker", daemon=True)
-        self._worker.start()
-        self._pose_publisher = PublisherLock(f"{keys.mocap_pose(v)} (vision)")
-        self._subs = [
-            session.declare_subscriber(keys.mocap_pose(v), self._on_pose),
-            session.declare_subscriber(keys.camera_frame(v), self._on_frame),
-        ]
+        # every field the callbacks and the worker touch exists before the first of them
+        # can run (a pose that arrived between the subscription and this state once raised
+        # AttributeError on zenoh's thread, 1 start in 10)
         # --lockstep: the last pose published up to each frame (from the SITL's steps), and
         # the newest pose in the buffer: a frame waits until that pose is in
         self._frame_pose_seq: dict[int, int] = {}
         self._pose_seq_in = -1
+        self._pose_publisher = PublisherLock(f"{keys.mocap_pose(v)} (vision)")
+        self._step_source = PublisherLock(f"{keys.lockstep_step(v)} (vision)")
+        self._worker = threading.Thread(target=self._run, name="vision-worker", daemon=True)
+        self._worker.start()
+        self._subs = [
+            session.declare_subscriber(keys.mocap_pose(v), self._on_pose),
+            session.declare_subscriber(keys.camera_frame(v), self._on_frame),
+        ]
         if self.settings.lockstep:
-            self._step_source = PublisherLock(f"{keys.lockstep_step(v)} (vision)")
             self._subs.append(session.declare_subscriber(keys.lockstep_step(v), self._on_step))
 
     # ------------------------------------------------------------------ zenoh callbacks

@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from rhtl.cli_options import int_in
 from rhtl.cli_usage import OneLineParser
 from rhtl.security import SecurityError
 from rhtl.security.layout import MAVLINK_ROLES, ROLES
@@ -49,7 +50,12 @@ def _parser() -> argparse.ArgumentParser:
         help="a host name or address other machines reach ROLE's listener on (repeatable); "
         f"roles: {', '.join(ROLES)}; localhost, 127.0.0.1 and ::1 are always included",
     )
-    init.add_argument("--days", type=int, default=365, help="validity in days (default 365)")
+    init.add_argument(
+        "--days",
+        type=int_in(1, 36500, "a number of days"),
+        default=365,
+        help="validity in days (default 365)",
+    )
     init.add_argument("--force", action="store_true", help="replace existing material")
     return p
 

@@ -185,7 +185,9 @@ MISSION_COMMANDS = {
     "vision": ("vision", "{m}", "--zenoh-connect", "tcp/127.0.0.1:9"),
     "vision calibrate": ("vision", "calibrate", "{m}", "--frames", "{tmp}"),
 }
+SINGLE_VEHICLE_COMMANDS = {"fly", "vision calibrate"}
 PAPER_TEXT = Path(PAPER).read_text()
+FLEET2_TEXT = (ROOT / "missions" / "paper_fleet2.toml").read_text()
 BAD_FILES = {
     "dev_zero": (None, "larger than 1048576 bytes"),
     "nested_5000": ("x = " + "[" * 5000 + "]" * 5000 + "\n", "nested more than 8 levels"),
@@ -195,6 +197,21 @@ BAD_FILES = {
     ),
     "grid_2000": (PAPER_TEXT.replace("size = [11, 12]", "size = [2000, 2000]"), "too large"),
     "colors_file_dev_zero": ('colors = "/dev/zero"\n' + PAPER_TEXT, "colors: /dev/zero: larger"),
+    # an outside tester: these passed the door and failed after children had started
+    # (RTL_RETURN_ALT out of range, ZeroDivisionError in the SITL, fx = inf)
+    "altitude_1e308": (
+        PAPER_TEXT.replace("altitude_m = 1.2", "altitude_m = 1e308"),
+        "[vehicle].altitude_m: expected a number within 100",
+    ),
+    "origin_1e308": (
+        PAPER_TEXT.replace("origin_enu_m = [0.0, 0.0]", "origin_enu_m = [1e308, -1e308]"),
+        "[grid].origin_enu_m[0]",
+    ),
+    "cell_1e300": (PAPER_TEXT.replace("cell_m = 0.6", "cell_m = 1e300"), "[grid].cell_m"),
+    "fleet_window_41": (
+        FLEET2_TEXT.replace("sensing = [5, 5]", "sensing = [41, 41]", 1),
+        "'alpha'.sensing: [41, 41]: at most 15",
+    ),
     "colour_clash": (
         PAPER_TEXT + '\n[colors]\nphoto = "#102030"\nupload = "#102030"\n',
         "same colour as 'photo'",
@@ -234,6 +251,8 @@ def test_every_mission_command_refuses_bad_files_at_the_door(
         mission = str(tmp_path / f"{bad}.toml")
         Path(mission).write_text(text)
     args = [a.format(m=mission, tmp=tmp_path) for a in MISSION_COMMANDS[command]]
+    if bad.startswith("fleet_") and command in SINGLE_VEHICLE_COMMANDS:
+        needle = "vehicles: unknown key"  # these take one vehicle's mission only
     proc = rhtl_limited(*args)
     assert_one_line(proc, 2, needle)
     assert not (tmp_path / "run").exists()  # nothing was started or recorded

@@ -15,7 +15,10 @@ MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 
 
 def _run(capsys, *argv):
-    code = cli_plan.main([str(a) for a in argv])
+    try:
+        code = cli_plan.main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse's one-line usage error (bounded option types)
+        code = int(exc.code or 0)
     out, err = capsys.readouterr()
     return code, [json.loads(line) for line in out.splitlines()], err
 

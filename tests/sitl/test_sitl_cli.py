@@ -29,7 +29,7 @@ def _run(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
         ([str(PAPER_MISSION), "--mavlink", "tcp:1.2.3.4"], "--mavlink"),
         ([str(PAPER_MISSION), "--speed", "fast"], "--speed"),
         ([str(PAPER_MISSION), "--autopilot", "inav"], "--autopilot"),
-        ([str(PAPER_MISSION), "--mavlink-loss-in", "1.5"], "mavlink_in_loss"),
+        ([str(PAPER_MISSION), "--mavlink-loss-in", "1.5"], "--mavlink-loss-in"),
         ([str(PAPER_MISSION), "--mocap-dropout", "3"], "T0:T1"),
     ],
 )

@@ -18,7 +18,7 @@ from rhtl.processes import free_tcp_port
 from rhtl.zenoh_config import open_session
 from sitl.camera import FloorRenderer
 from sitl.floor import Floor
-from vision.process import VisionProcess
+from vision.process import VisionProcess, VisionSettings
 from vision.testing import cell_flight, paper_like_mission
 
 TIMEOUT_S = 10.0
@@ -183,3 +183,54 @@ def test_frames_without_pose_and_bad_messages(rig: Rig) -> None:
     finally:
         proc.close()
         session.close()
+
+
+class _EagerSession:
+    """A session whose subscriptions deliver a sample the moment they are declared, as
+    zenoh may (its callback thread runs while the constructor is still going)."""
+
+    def __init__(self, payload_for: dict[str, bytes]) -> None:
+        self.payload_for = payload_for
+        self.errors: list[BaseException] = []
+
+    def declare_publisher(self, key: str, **_kw: object) -> object:
+        class _Pub:
+            def put(self, *_a: object, **_k: object) -> None: ...
+
+            def undeclare(self) -> None: ...
+
+        return _Pub()
+
+    def declare_subscriber(self, key: str, callback) -> object:  # type: ignore[no-untyped-def]
+        data = self.payload_for.get(str(key))
+        if data is not None:
+
+            class _Sample:
+                payload = zenoh.ZBytes(data)
+                key_expr = key
+                source_info = None
+
+            try:
+                callback(_Sample())
+            except BaseException as exc:  # what zenoh's thread would have logged
+                self.errors.append(exc)
+
+        class _Sub:
+            def undeclare(self) -> None: ...
+
+        return _Sub()
+
+
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_a_pose_arriving_while_the_process_starts_is_taken(lockstep: bool) -> None:
+    """An outside tester saw `AttributeError: 'VisionProcess' object has no attribute
+    '_pose_seq_in'` in a vision log: the pose subscription was declared before the state
+    its callback updates."""
+    pose = MocapPose(1.0, (1.0, 1.0, 1.2), (1.0, 0.0, 0.0, 0.0), seq=7).to_bytes()
+    session = _EagerSession({keys.mocap_pose(keys.DEFAULT_VEHICLE): pose})
+    proc = VisionProcess(session, paper_like_mission(), VisionSettings(lockstep=lockstep))  # type: ignore[arg-type]
+    try:
+        assert session.errors == []
+        assert proc.stats.poses_in == 1
+    finally:
+        proc.close()
