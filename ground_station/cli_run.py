@@ -364,10 +364,14 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
         log.exception("summarising the run")
         result.status, result.end = "failed", "exception"
         result.reason = f"summary failed: {type(exc).__name__}: {exc}; run: {result.reason}"
-        summary = {"mission": mission.name, "violations": [], "failsafes": [], "served": []}
-    outcome = judge_outcome(
-        result.status, result.reason, summary["violations"], summary["failsafes"], result.end
-    )
+        # unknown, not none: a failed summary must not read as a clean track
+        summary = {"mission": mission.name, "violations": None, "failsafes": [], "served": []}
+    # on the SITL, safety is also judged on the vehicle's true position (a biased or forged
+    # tracker can keep the motion-capture track out of a cell the vehicle was in)
+    truth = (stats or {}).get("truth_violations")
+    summary["violations_truth"] = truth
+    judged = summary["violations"] or [{**v, "source": "sitl truth"} for v in truth or ()]
+    outcome = judge_outcome(result.status, result.reason, judged, summary["failsafes"], result.end)
     summary.update(outcome.to_json_dict())
     exit_code = outcome.exit_code if exit_code != EXIT_INTERRUPTED else EXIT_INTERRUPTED
     if stats is not None:

@@ -79,6 +79,7 @@ from ground_station.run_outcome import (
     EXIT_OK,
     Outcome,
     judge_outcome,
+    judged_violations,
 )
 from ground_station.run_stack import (
     LINK_LOST_S,
@@ -555,8 +556,11 @@ def _judge_vehicles(
     results: Mapping[str, RunResult],
     poses: Mapping[str, PoseStream],
     failsafes: Mapping[str, Sequence[Any]],
+    truth: Mapping[str, Sequence[dict[str, Any]]] | None = None,
 ) -> dict[str, tuple[Outcome, list[dict[str, Any]], float | None, list[Any]]]:
-    """Each vehicle's (outcome, avoidance violations, min distance to avoid, failsafes)."""
+    """Each vehicle's (outcome, avoidance violations, min distance to avoid, failsafes);
+    ``truth``: the SITL's entries on each vehicle's true position, judged when the
+    motion-capture track shows none."""
     visits = sorted((x for r in results.values() for x in r.visited), key=lambda x: x.t_s)
     takeoffs = [r.t_takeoff_s for r in results.values() if r.t_takeoff_s is not None]
     timeline = avoid_timeline_from_mission(fleet.shared, visits, t0_s=min(takeoffs, default=0.0))
@@ -564,7 +568,8 @@ def _judge_vehicles(
     for v in fleet.names:
         res = results[v]
         track = list(poses[v].track) if v in poses else []
-        own, min_d = track_safety(fleet.shared.grid, track, timeline)
+        tracked, min_d = track_safety(fleet.shared.grid, track, timeline)
+        own = [dict(x) for x in judged_violations(tracked, (truth or {}).get(v))]
         fs = [*res.failsafes, *failsafes.get(v, ())]
         out[v] = (judge_outcome(res.status, res.reason, own, fs, res.end), own, min_d, fs)
     return out
@@ -590,7 +595,10 @@ def fleet_summary(
     cell or was landed by a failsafe is never ``ok``, and neither is the fleet."""
     names = fleet.names
     violations: list[str] = []
-    judged = _judge_vehicles(fleet, results, poses, failsafes or {})
+    sitl_fleet = (stats or {}).get("fleet") or {}
+    judged = _judge_vehicles(
+        fleet, results, poses, failsafes or {}, sitl_fleet.get("truth_violations")
+    )
     served_by: dict[str, list[Any]] = {}
     for fd in fleet_decisions:
         for r, c in fd.served:
@@ -624,7 +632,6 @@ def fleet_summary(
         violations.append(
             f"{a0} and {b0} in one cell {where} at t={t0} s ({len(shared_cell)} samples)"
         )
-    sitl_fleet = (stats or {}).get("fleet") or {}
     for col in sitl_fleet.get("collisions", []):
         violations.append(
             f"collision between {col['a']} and {col['b']} at t={col['t_s']:.2f} s "

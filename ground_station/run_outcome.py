@@ -78,6 +78,18 @@ class Outcome:
         return {"status": self.status, "reason": self.reason, "end": self.end}
 
 
+def judged_violations(
+    track: Sequence[Mapping[str, Any]] | None, truth: Sequence[Mapping[str, Any]] | None
+) -> list[Mapping[str, Any]]:
+    """The violations a run is judged on: those of the motion-capture track, or, when it
+    shows none, those the SITL saw on the vehicle's true position (marked ``source``). A
+    biased or forged tracker can keep the track out of a cell the vehicle flew through; in
+    simulation the truth is known, so such a flight is not ``ok`` either."""
+    if track:
+        return list(track)
+    return [{**v, "source": "sitl truth"} for v in truth or ()]
+
+
 def judge_outcome(
     status: str,
     reason: str,
@@ -102,6 +114,8 @@ def judge_outcome(
     if violations:
         v = violations[0]
         what = f"{len(violations)} violation(s), first in cell {v.get('cell')} at {v.get('t_s')} s"
+        if v.get("source"):  # found on the SITL's true position, not on the tracked one
+            what += f" (by the {v['source']}; the motion-capture track shows none)"
         reason = what if status == "ok" else f"{what}; run ended {status}: {reason}"
         code = max(code, EXIT_ABORTED) if code != EXIT_FAILED else code
         status = "violated"

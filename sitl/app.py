@@ -188,6 +188,7 @@ class Simulation:
         self.last_mocap: MocapPose | None = None
 
         self.floor = Floor(mission) if floor is None else floor  # FloorError: at_step
+        self._owns_floor = floor is None  # a fleet's floor reports per vehicle (sitl.fleet)
         self.renderer = None
         if options.camera:
             from sitl.camera import CameraConfig, FloorRenderer
@@ -461,6 +462,7 @@ class Simulation:
                 "forgiven_wall_s": None
                 if self.pacer is None
                 else round(self.pacer.forgiven_wall_s, 4),
+                "truth_violations": self.floor.avoid_entries_of(0) if self._owns_floor else None,
                 "lockstep": None
                 if self.barrier is None
                 else {

@@ -213,6 +213,9 @@ class FleetSimulation:
             if math.isinf(self.min_distance_m)
             else round(self.min_distance_m, 4),
             "min_distance_pair": self.min_distance_pair,
+            "truth_violations": {
+                name: self.floor.avoid_entries_of(k) for k, name in enumerate(self.names)
+            },
         }
 
     def close(self) -> None:

@@ -65,6 +65,12 @@ class Floor:
         self._visited: set[Cell] = set()
         self._visited_before_update: set[Cell] = set()
         self._t_s: float | None = None
+        # the ground truth of safety: each entry of a vehicle (by its index in the
+        # positions given to update_all) into a cell showing an avoidance request, judged on
+        # its true position, whatever motion capture says (a biased or forged tracker can
+        # hide an entry from the track the runner judges)
+        self.avoid_entries: list[tuple[int, Cell, float]] = []
+        self._inside: dict[int, Cell | None] = {}
         self._refresh_appearances(t_s=0.0, visited_before=set())
         self._labels = self._compute_labels()
 
@@ -115,7 +121,17 @@ class Floor:
         new = self._compute_labels()
         changed = new != self._labels
         self._labels = new
+        for k, pos_enu_m in enumerate(positions_enu_m):
+            c = self.mission.grid.cell_at_enu_m(float(pos_enu_m[0]), float(pos_enu_m[1]))
+            inside = c if c is not None and self._labels.get(c) in self._avoid else None
+            if inside is not None and inside != self._inside.get(k):
+                self.avoid_entries.append((k, inside, t_s))
+            self._inside[k] = inside
         return changed
+
+    def avoid_entries_of(self, k: int) -> list[dict[str, object]]:
+        """Vehicle ``k``'s entries into avoidance cells, as ``summary.json`` lists them."""
+        return [{"cell": list(c), "t_s": round(t, 3)} for i, c, t in self.avoid_entries if i == k]
 
     def _refresh_appearances(self, t_s: float, visited_before: set[Cell]) -> None:
         for i, entry in enumerate(self.mission.dynamic):
