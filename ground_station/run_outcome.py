@@ -12,7 +12,8 @@ status          exit  when
 ``failsafe``    4     a flight failsafe ended the flight (``end`` = its kind:
                       ``mocap_lost``, ``mocap_fault``, ``link_lost``,
                       ``mode_lost``, ``disarmed_in_flight``, ``loop_died``,
-                      ``loop_stalled``, ``latency_land``, ...)
+                      ``loop_stalled``, ``latency_land``, ``clock_stopped``,
+                      ``link_failed``, ...)
 ``aborted``     4     the planner aborted (no feasible plan, no observation)
 ``stuck``       4     the planner is stuck
 ``failed``      1     a part failed (a child exited, the autopilot refused,
@@ -63,6 +64,8 @@ TERMINAL_FAILSAFES = frozenset(
         "latency_land",
         "loop_stalled",
         "setup",
+        "clock_stopped",
+        "link_failed",
     }
 )
 

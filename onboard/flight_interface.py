@@ -48,7 +48,7 @@ A loop that cannot die (issue 13):
 
 from __future__ import annotations
 
-import json
+import contextlib
 import logging
 import math
 import threading
@@ -83,7 +83,7 @@ from rhtl.clock import Clock, ClockClosed, ClockStalled, FollowerClock
 from rhtl.flight import CellReached, FlightAborted
 from rhtl.frames import enu_to_ned, ned_to_enu, yaw_enu_to_ned
 from rhtl.grid import Cell, Grid
-from rhtl.messages import MocapPose
+from rhtl.messages import MocapPose, json_bytes
 
 log = logging.getLogger(__name__)
 
@@ -252,6 +252,7 @@ class FlightInterface:
         self._checked_pose_key: tuple[int, float] | None = None
         self.latency_limits = latency
         self._latency_hold_since: float | None = None
+        self._clock_last_s = 0.0  # the last clock reading (clock_now_or_last)
         self.speed_scale = 1.0
         self.watchdog_s = watchdog_s
         self._tick_clock_s = 0.0
@@ -302,13 +303,13 @@ class FlightInterface:
 
     def _publish_transition(self, tr: Transition) -> None:
         if self._pub_status is not None:
-            self._pub_status.put(json.dumps({"transition": tr.to_json_dict()}).encode())
+            self._pub_status.put(json_bytes({"transition": tr.to_json_dict()}))
 
     def _publish_failsafes(self, before: int) -> None:
         if self._pub_status is None:
             return
         for fs in self.safety.failsafes[before:]:
-            self._pub_status.put(json.dumps({"failsafe": fs}).encode())
+            self._pub_status.put(json_bytes({"failsafe": fs}))
 
     def _raise_if_aborted(self) -> None:
         if self._abort is not None:
@@ -520,9 +521,9 @@ class FlightInterface:
                 if not self._stop_loop.is_set() and not self._step(scheduled=False):
                     self._stop_loop.set()
         except (ClockClosed, ClockStalled) as exc:
-            self._abort_and_land(f"clock stopped: {exc}", land=False)
+            self._lost("clock_stopped", f"clock stopped: {exc}")
         except BackendError as exc:
-            self._abort_and_land(f"autopilot link failed: {exc}", land=False)
+            self._lost("link_failed", f"autopilot link failed: {exc}")
         except Exception as exc:  # a move's or a pose's setpoint: the same safe action
             log.exception("setpoint step failed")
             self._loop_failed("loop_died", f"setpoint: {type(exc).__name__}: {exc}")
@@ -610,9 +611,9 @@ class FlightInterface:
                 self._schedule(next_t)
                 self.clock.sleep_until(next_t)
         except (ClockClosed, ClockStalled) as exc:
-            self._abort_and_land(f"clock stopped: {exc}", land=False)
+            self._lost("clock_stopped", f"clock stopped: {exc}")
         except BackendError as exc:
-            self._abort_and_land(f"autopilot link failed: {exc}", land=False)
+            self._lost("link_failed", f"autopilot link failed: {exc}")
         except Exception as exc:  # pacing or bookkeeping between steps
             log.exception("setpoint loop failed")
             self._loop_failed("loop_died", f"setpoint loop: {type(exc).__name__}: {exc}")
@@ -644,10 +645,20 @@ class FlightInterface:
         except Exception as exc:
             log.error("hold setpoint: %s", exc)
 
+    def _lost(self, kind: str, reason: str) -> None:
+        """The clock or the autopilot link is gone: nothing this side sends arrives, so no
+        landing is attempted (the autopilot's own offboard-loss failsafe lands the vehicle);
+        the end is an ``emergency`` with its failsafe entry, never a silent abort."""
+        if self._abort is None:
+            self.safety.record_failsafe(self.clock_now_or_last(), kind, reason, dedupe=False)
+            with contextlib.suppress(Exception):  # publishing may need what just failed
+                self._publish_failsafes(len(self.safety.failsafes) - 1)
+        self._abort_and_land(reason, land=False)
+
     def _loop_failed(self, kind: str, reason: str, detail: str | None = None) -> None:
         if self._abort is not None:
             return
-        self.safety.record_failsafe(self.clock_now_or_nan(), kind, detail or reason, dedupe=False)
+        self.safety.record_failsafe(self.clock_now_or_last(), kind, detail or reason, dedupe=False)
         self._publish_failsafes(len(self.safety.failsafes) - 1)
         self._hold_now()
         self._abort_and_land(reason)
@@ -709,7 +720,7 @@ class FlightInterface:
                     self._abort = reason
                     self._cond.notify_all()
             self.safety.record_failsafe(
-                self.clock_now_or_nan(), kind, detail or reason, dedupe=False
+                self.clock_now_or_last(), kind, detail or reason, dedupe=False
             )
             return
         self._loop_failed(kind, reason, detail)
@@ -850,7 +861,7 @@ class FlightInterface:
                 "mocap_t_s": None if pose is None else round(pose.t_s, 4), "state": self.safety.state.value,
                 "speed_scale": round(self.speed_scale, 3),
             }  # fmt: skip
-            self._pub_setpoint.put(json.dumps(doc, separators=(",", ":")).encode())
+            self._pub_setpoint.put(json_bytes(doc))
         return True
 
     def _mocap_age(
@@ -936,7 +947,7 @@ class FlightInterface:
             except Exception as exc:  # BackendError, a stopped clock, anything: reported
                 log.error("landing: %s", exc)
                 self.safety.record_failsafe(
-                    self.clock_now_or_nan(), "land_failed", f"{type(exc).__name__}: {exc}"
+                    self.clock_now_or_last(), "land_failed", f"{type(exc).__name__}: {exc}"
                 )
             finally:
                 self._landed.set()
@@ -993,11 +1004,16 @@ class FlightInterface:
         except Exception:
             return False
 
-    def clock_now_or_nan(self) -> float:
+    def clock_now_or_last(self) -> float:
+        """The clock's time, or the last time it gave when it no longer can (closed): a
+        failsafe's time is published as JSON, where NaN is not a number the planner takes
+        (rhtl.messages.json_object refuses it, and with it the whole state message)."""
         try:
-            return self.clock.now_s()
+            t = self.clock.now_s()
         except Exception:
-            return math.nan
+            return self._clock_last_s
+        self._clock_last_s = t
+        return t
 
     # ------------------------------------------------------------------ stats
     @property

@@ -27,7 +27,7 @@ import json
 import logging
 import math
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -253,6 +253,25 @@ def _depth(value: Any) -> int:
     return 0
 
 
+def _finite_or_none(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_or_none(v) for v in value]
+    if hasattr(value, "item") and callable(value.item):  # a numpy scalar
+        return _finite_or_none(value.item())
+    return value
+
+
+def json_bytes(doc: Mapping[str, Any]) -> bytes:
+    """``doc`` as compact JSON that :func:`json_object` takes back: a non-finite float (a
+    statistic of no samples, a clock that closed) becomes ``null`` instead of the ``NaN``
+    that Python's ``json`` writes and the receiving side refuses with the whole message."""
+    return json.dumps(_finite_or_none(doc), separators=(",", ":"), allow_nan=False).encode()
+
+
 def json_object(
     data: bytes, what: str, max_bytes: int = MAX_JSON_BYTES, max_depth: int | None = None
 ) -> dict[str, Any]:
@@ -350,7 +369,7 @@ class Observation:
             "vehicle_cell": list(self.vehicle_cell) if self.vehicle_cell is not None else None,
             "cells": [[c.cell[0], c.cell[1], c.label, round(c.confidence, 4)] for c in self.cells],
         }
-        return json.dumps(doc, separators=(",", ":")).encode()
+        return json_bytes(doc)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> Observation:
@@ -385,7 +404,7 @@ class FloorTruth:
 
     def to_bytes(self) -> bytes:
         doc = {"t_s": self.t_s, "labels": [[c[0], c[1], lab] for c, lab in self.labels]}
-        return json.dumps(doc, separators=(",", ":")).encode()
+        return json_bytes(doc)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> FloorTruth:

@@ -86,6 +86,7 @@ class OnboardClient:
         self._lost: str | None = None
         self._local_abort: str | None = None  # abort(): this side gave up the flight
         self._stop = threading.Event()
+        self.beat_errors = 0  # errors the heartbeat thread survived
         # called with a command's seq once the onboard state acknowledges it (--lockstep:
         # ground_station.lockstep_planner), on the zenoh callback thread
         self.on_command_acked: Callable[[int], None] | None = None
@@ -129,8 +130,12 @@ class OnboardClient:
 
     # ------------------------------------------------------------------ output
     def _beat(self) -> None:
-        try:
-            while not self._stop.is_set():
+        """Resends the pending command and beats; a clock that stops ends it (the flight is
+        then lost, and said so); any other error is logged and counted and the beat goes on
+        (a thread that died of a send error once stopped the heartbeat unnoticed, and the
+        onboard process landed 8 s later on planner silence)."""
+        while not self._stop.is_set():
+            try:
                 with self._cond:
                     pending, seq = self._pending, self.seq
                     due = pending is not None and self.clock.now_s() - self._sent_s >= self.resend_s
@@ -141,11 +146,18 @@ class OnboardClient:
                     PlannerHeartbeat(self.planner_id, seq, time.monotonic()).to_bytes()
                 )
                 self.clock.sleep(min(self.heartbeat_s, self.resend_s))
-        except (ClockClosed, ClockStalled) as exc:
-            log.warning("planner heartbeat stopped: %s", exc)
-            with self._cond:
-                self._lost = self._lost or f"the mission clock stopped ({exc})"
-                self._cond.notify_all()
+            except (ClockClosed, ClockStalled) as exc:
+                log.warning("planner heartbeat stopped: %s", exc)
+                with self._cond:
+                    self._lost = self._lost or f"the mission clock stopped ({exc})"
+                    self._cond.notify_all()
+                return
+            except Exception as exc:  # never a silent death
+                self.beat_errors += 1
+                if self.beat_errors in (1, 10, 100) or self.beat_errors % 1000 == 0:
+                    log.warning("planner heartbeat error %d: %s: %s", self.beat_errors,
+                                type(exc).__name__, exc)  # fmt: skip
+                self._stop.wait(0.05)
 
     def _put(self, cmd: FlightCommand) -> None:
         with self._cond:

@@ -24,12 +24,18 @@ on one Linux host only (``CLOCK_MONOTONIC`` is system-wide), used for latency fi
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from typing import Any, Literal, cast
 
 from rhtl.grid import Cell
-from rhtl.messages import MAX_TIME_S, MessageError, json_int, json_number, json_object
+from rhtl.messages import (
+    MAX_TIME_S,
+    MessageError,
+    json_bytes,
+    json_int,
+    json_number,
+    json_object,
+)
 
 CommandKind = Literal["take_off", "move", "land"]
 COMMAND_KINDS: tuple[CommandKind, ...] = ("take_off", "move", "land")
@@ -45,7 +51,7 @@ def _loads(data: bytes, what: str) -> dict[str, Any]:
 
 
 def _dumps(doc: dict[str, Any]) -> bytes:
-    return json.dumps(doc, separators=(",", ":")).encode()
+    return json_bytes(doc)
 
 
 def _int(doc: dict[str, Any], name: str, what: str, lo: int = 0) -> int:

@@ -141,3 +141,16 @@ def test_times_beyond_the_bound_are_refused(t: float) -> None:
         PlannerHeartbeat.from_bytes(
             json.dumps({"planner_id": "p", "last_seq": 0, "sent_mono_s": t}).encode()
         )
+
+
+def test_what_the_stack_sends_is_what_the_strict_door_takes() -> None:
+    """The strict decoder must not turn a sender's NaN statistic (no samples yet) into a
+    refused state message, which the planner would count as a lost flight interface."""
+    import math
+
+    state = OnboardState(
+        2.0, "landed", (1, 2), 3, 3, "p",
+        stats={"setpoint_period_ms_p99": math.nan, "failsafes": [{"t_s": math.inf}]},
+    )  # fmt: skip
+    back = OnboardState.from_bytes(state.to_bytes())
+    assert back.stats == {"setpoint_period_ms_p99": None, "failsafes": [{"t_s": None}]}

@@ -38,6 +38,7 @@ class FakeAutopilot:
         self.messages = True
         self.rtt_s: float | None = None
         self.raise_on_setpoint: int | None = None  # raise on the n-th setpoint
+        self.raise_kind: type[Exception] = RuntimeError
         self.block_on_setpoint: int | None = None  # block for ever on the n-th setpoint
         self.setpoints = 0
         self.landed_calls = 0
@@ -60,7 +61,7 @@ class FakeAutopilot:
     def set_velocity(self, vel_ned_mps: Any, yaw_ned_rad: float) -> None:
         self.setpoints += 1
         if self.raise_on_setpoint is not None and self.setpoints == self.raise_on_setpoint:
-            raise RuntimeError("Set changed size during iteration")
+            raise self.raise_kind("Set changed size during iteration")
         if self.block_on_setpoint is not None and self.setpoints == self.block_on_setpoint:
             threading.Event().wait(3.0)
 
@@ -129,6 +130,20 @@ def test_an_exception_in_a_setpoint_step_holds_then_lands() -> None:
     assert "loop_died" in _kinds(fi)
     assert ap.landed_calls == 1 and fi.state == State.DISARMED
     assert ap.setpoints > ap.raise_on_setpoint  # the zero-velocity hold after the error
+
+
+def test_a_failed_autopilot_link_is_an_emergency_with_its_failsafe_entry() -> None:
+    """An outside review: a BackendError in the loop ended the flight without a failsafe
+    entry, so the run said 'aborted' instead of naming the link."""
+    from onboard.backend import BackendError
+
+    fi, ap, _ = _fly()
+    ap.raise_kind = BackendError
+    ap.raise_on_setpoint = ap.setpoints + 10
+    with pytest.raises(FlightAborted, match="autopilot link failed"):
+        fi.hold(3.0)
+    assert "link_failed" in _kinds(fi) and fi.state == State.EMERGENCY
+    assert ap.landed_calls == 0  # nothing sent arrives: the autopilot's own failsafe lands
 
 
 def test_the_watchdog_lands_a_loop_that_stops_ticking() -> None:
