@@ -126,6 +126,7 @@ def main(argv: list[str]) -> int:
         return EXIT_BAD_INPUT
     try:
         from ground_station.planner.controller import RecedingHorizonController, Unsatisfiable
+        from ground_station.planner.ltl import LtlSyntaxError, NotCoSafeError
 
         controller = RecedingHorizonController(mission, heuristic=args.heuristic)
     except Unsatisfiable as exc:
@@ -136,6 +137,10 @@ def main(argv: list[str]) -> int:
         return EXIT_UNSAT
     except MissionError as exc:  # e.g. a misspelt proposition: names the file itself
         print(f"rhtl run: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (LtlSyntaxError, NotCoSafeError) as exc:  # as rhtl plan says it
+        print(f"rhtl run: {mission.source}: [spec].global: {exc}".replace("\n", " "),
+              file=sys.stderr)  # fmt: skip
         return EXIT_BAD_INPUT
     except ValueError as exc:
         print(f"rhtl run: {mission.source}: {exc}", file=sys.stderr)

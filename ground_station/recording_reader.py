@@ -109,6 +109,9 @@ class RawMessage:
     data: bytes
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # opens and closes every MCAP file (the MCAP specification)
+
+
 def _records(path: Path, rec: Recording) -> Iterator[Any]:
     size = os.path.getsize(path)
     with open(path, "rb") as f:
@@ -121,16 +124,23 @@ def _records(path: Path, rec: Recording) -> Iterator[Any]:
             except StopIteration:
                 return
             except Exception as exc:
-                # reader or its decompressor raise (McapError, EOFError, struct.error, and
-                # zstandard.ZstdError, which derives from Exception only: a file cut short
-                # and padded with zeros, as a power loss leaves it) ends the readable part
+                # whatever a damaged file makes the reader or its decompressor raise
+                # (McapError, EOFError, struct.error, and zstandard.ZstdError, which derives
+                # from Exception only: a file cut short and padded with zeros, as a power
+                # loss leaves it) ends the readable part
                 rec.complete = False
                 rec.damage = type(exc).__name__ + (f": {exc}" if str(exc) else "")
-                rec.unread_bytes = size - good_end
+                # the size now: a file still being written has grown since it was opened
+                rec.unread_bytes = max(0, os.fstat(f.fileno()).st_size - good_end)
                 return
             good_end = f.tell()  # records inside a chunk come after the whole chunk was read
             yield record
             if isinstance(record, Footer):
+                tail = f.read(len(MCAP_MAGIC) + 1)
+                if tail != MCAP_MAGIC:  # the closing magic is the last thing a writer writes
+                    rec.complete = False
+                    rec.damage = f"no closing magic after the footer ({len(tail)} bytes)"
+                    rec.unread_bytes = len(tail)
                 return
 
 

@@ -450,8 +450,10 @@ class MavlinkPort:
             "foreign_acks_ignored": self.foreign_acks_ignored,
             "timesync_sent": self.timesync_sent, "timesync_answered": self.timesync_answered,
             "rtt_ms": None if (rtt := self.rtt_s()) is None else round(rtt * 1000, 1),
+            # the share of requests unanswered (the latest may still be on its way: at
+            # most 1/sent too high, never negative as the old (sent - 1) made it)
             "timesync_loss": None if self.timesync_sent < 2 else round(
-                1.0 - self.timesync_answered / (self.timesync_sent - 1), 3),
+                min(1.0, max(0.0, 1.0 - self.timesync_answered / self.timesync_sent)), 3),
         }  # fmt: skip
         if self.udp is not None:
             d.update(self.udp.stats())

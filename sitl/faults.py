@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+MAX_LATENCY_S = 60.0  # a latency beyond a minute is a lost link: inject loss instead
+
 
 @dataclass(frozen=True)
 class FaultConfig:
@@ -43,6 +45,14 @@ class FaultConfig:
     camera_drop_rate: float = 0.0  # probability of losing each camera frame
 
     def __post_init__(self) -> None:
+        # values also arrive as JSON from the control queryable: a type is checked before
+        # a comparison ("nan" as a string once answered with Python's TypeError text)
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name.endswith(("_loss", "_rate", "_latency_s")) and (
+                isinstance(v, bool) or not isinstance(v, int | float)
+            ):
+                raise ValueError(f"fault {f.name}: expected a number, got {v!r:.40}")
         for name in (
             "mavlink_in_loss",
             "mavlink_out_loss",
@@ -53,9 +63,10 @@ class FaultConfig:
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"fault {name}: expected a probability in [0, 1], got {v}")
         for name in ("mavlink_in_latency_s", "mavlink_out_latency_s"):
-            if getattr(self, name) < 0.0:
+            if not 0.0 <= getattr(self, name) <= MAX_LATENCY_S:
                 raise ValueError(
-                    f"fault {name}: expected a latency >= 0, got {getattr(self, name)}"
+                    f"fault {name}: expected a latency in [0, {MAX_LATENCY_S:g}] s, "
+                    f"got {getattr(self, name)}"
                 )
         for name in ("mocap_dropout_windows_s", "mocap_jump_windows_s"):
             for w in getattr(self, name):
@@ -77,11 +88,14 @@ class FaultConfig:
                 raise ValueError(
                     f"unknown fault {k!r} (expected one of: {', '.join(sorted(known))})"
                 )
-        for name in ("mocap_dropout_windows_s", "mocap_jump_windows_s"):
-            if name in changes:
-                changes[name] = tuple(tuple(float(x) for x in w) for w in changes[name])
-        if "mocap_jump_enu_m" in changes:
-            changes["mocap_jump_enu_m"] = tuple(float(x) for x in changes["mocap_jump_enu_m"])
+        try:
+            for name in ("mocap_dropout_windows_s", "mocap_jump_windows_s"):
+                if name in changes:
+                    changes[name] = tuple(tuple(float(x) for x in w) for w in changes[name])
+            if "mocap_jump_enu_m" in changes:
+                changes["mocap_jump_enu_m"] = tuple(float(x) for x in changes["mocap_jump_enu_m"])
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise ValueError(f"faults: expected lists of numbers ({exc})") from None
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:

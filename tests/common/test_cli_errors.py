@@ -274,3 +274,13 @@ def test_formulas_on_stdin_are_read_a_bounded_line_at_a_time(tmp_path: Path) -> 
     first, second = proc.stdout.splitlines()
     assert "line longer than 65536 characters" in first
     assert '"kind": "buchi"' in second
+
+
+@pytest.mark.parametrize("command", ["run", "plan"])
+def test_a_formula_that_does_not_parse_names_its_key(command: str, tmp_path: Path) -> None:
+    bad = tmp_path / "bad_formula.toml"
+    bad.write_text(PAPER_TEXT.replace('global = "[]<> photo', 'global = "[]<> photo && ((', 1))
+    extra = ["--record", str(tmp_path / "run")] if command == "run" else ["--steps", "3"]
+    proc = rhtl_limited(command, str(bad), *extra)
+    assert_one_line(proc, 2, "[spec].global: column")
+    assert not (tmp_path / "run").exists()

@@ -295,6 +295,11 @@ def test_a_file_cut_anywhere_reads_up_to_its_last_complete_chunk(tmp_path: Path)
         (cut / rec.RECORDING_NAME).write_bytes(data[:off] + bytes(4096))
         padded = reader.read_recording(cut)
         assert not padded.complete and padded.messages == len(want), off
+    # cut by its last byte: every message is there, but the file is not whole (an outside
+    # tester saw it reported complete)
+    (cut / rec.RECORDING_NAME).write_bytes(data[:-1])
+    last = reader.read_recording(cut)
+    assert not last.complete and last.messages == len(layout) and "magic" in last.damage
 
 
 def test_kill_loses_at_most_the_flush_interval(tmp_path: Path) -> None:

@@ -24,6 +24,12 @@ from sitl.vehicle import VehicleState
         ({"mocap_jump_enu_m": [1.0, 0.0]}, "mocap_jump_enu_m"),
         ({"mocap_jump_enu_m": [1e6, 0.0, 0.0]}, "mocap_jump_enu_m"),
         ({"mocap_teleport": 1}, "unknown fault 'mocap_teleport'"),
+        # from the control queryable's JSON (an outside tester: a TypeError's text, and a
+        # latency no link has, accepted)
+        ({"mocap_dropout_rate": "nan"}, "mocap_dropout_rate: expected a number"),
+        ({"mavlink_in_latency_s": 1e308}, "mavlink_in_latency_s: expected a latency in [0, 60]"),
+        ({"mocap_jump_enu_m": ["x", 0, 0]}, "expected lists of numbers"),
+        ({"mocap_dropout_windows_s": [[0, None]]}, "expected lists of numbers"),
     ],
 )
 def test_bad_faults_are_refused_naming_the_field(changes: dict, says: str) -> None:
