@@ -69,6 +69,25 @@ def parse_path(text: str, grid: Grid) -> list[Cell]:
     return cells
 
 
+def refuse_unsafe_cells(path: Sequence[Cell], mission: Mission) -> None:
+    """A path into a cell that shows an avoidance request from the start is refused at the
+    door: ``rhtl fly`` judges no violations after the fact (an outside review found such a
+    path flown and reported ``ok``), so it must not fly one. Requests that appear later are
+    the planner's business (``rhtl run``)."""
+    from_start = {
+        c: d.request
+        for d in mission.dynamic
+        if d.appear is None and d.request in mission.spec.avoid
+        for c in d.cells
+    }
+    for i, c in enumerate(path):
+        if c in from_start:
+            raise BadInput(
+                f"--path item {i + 1} {list(c)}: the cell shows avoidance request "
+                f"'{from_start[c]}' from the start"
+            )
+
+
 class _OneLineParser(argparse.ArgumentParser):
     """Argument errors as one line (``rhtl fly: ...``), exit status 2."""
 
@@ -140,6 +159,7 @@ def main(argv: Sequence[str]) -> int:
         mission = load_mission(args.mission)
         require_flight_triggers(mission)
         path = parse_path(args.path, mission.grid)
+        refuse_unsafe_cells(path, mission)
         if args.signing_key is not None and not args.signing_key:
             raise BadInput(
                 "--signing-key: expected a key (64 hex digits or a passphrase), got an empty string"
@@ -289,9 +309,14 @@ def fly(
             finally:
                 with contextlib.suppress(FlightError):
                     client.land()
-                summary.update(client.stats)
+                # the flight interface's figures, never over this side's verdict
+                verdict = ("status", "reason", "cells_reached", "final_state")
+                summary.update({k: v for k, v in client.stats.items() if k not in verdict})
                 summary["final_state"] = None if client.state is None else client.state.state
         except (ChildError, RuntimeError, OSError, TimeoutError) as exc:
             summary["reason"] = str(exc)
             log.error("rhtl fly: %s", exc)
+        except Exception as exc:  # the summary is printed whatever failed (status failed)
+            summary["reason"] = f"{type(exc).__name__}: {exc}"
+            log.exception("rhtl fly failed")
     return summary

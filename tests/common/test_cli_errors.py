@@ -284,3 +284,10 @@ def test_a_formula_that_does_not_parse_names_its_key(command: str, tmp_path: Pat
     proc = rhtl_limited(command, str(bad), *extra)
     assert_one_line(proc, 2, "[spec].global: column")
     assert not (tmp_path / "run").exists()
+
+
+def test_fly_refuses_a_path_into_a_cell_unsafe_from_the_start() -> None:
+    """`rhtl fly` judges no violations afterwards, so it must not fly into one (an outside
+    review flew [3, 7] of the paper mission and got status ok)."""
+    proc = rhtl_limited("fly", PAPER, "--path", "3,6;3,7", "--sitl")
+    assert_one_line(proc, 2, "--path item 2 [3, 7]", "'unsafe' from the start")
