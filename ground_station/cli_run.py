@@ -47,7 +47,7 @@ from ground_station.mission_runner import MissionRunner, ObservationBuffer, RunR
 from ground_station.recording import MISSION_ATTACHMENT, RECORDING_NAME, RUN_TOPIC, RunRecorder
 from ground_station.run_args import RunArgs, UsageError, parse_args
 from ground_station.run_console import RunConsole, summary_lines
-from ground_station.run_guards import ChildWatch, finish_landing_on_interrupt
+from ground_station.run_guards import ChildWatch, finish_landing_on_interrupt, ignore_interrupts
 from ground_station.run_outcome import judge_outcome
 from ground_station.run_stack import (
     Stack,
@@ -217,6 +217,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     exit_code = EXIT_OK
     watch: ChildWatch | None = None
     sup = ProcessSupervisor(log_dir=run_dir / "logs")
+    shutting_down = contextlib.ExitStack()  # from the clean-up to the written summary
     try:
         with terminate_on_sigterm():
             try:
@@ -332,6 +333,9 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 exit_code = EXIT_FAILED
                 print(f"rhtl run: {result.reason}", file=sys.stderr)
     finally:
+        shutting_down.enter_context(
+            ignore_interrupts("closing the children and the record, then writing summary.json")
+        )
         if watch is not None:
             watch.stop()
         if periodic is not None:
@@ -388,6 +392,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
             "flushes": recorder.flushes,
         }
     write_summary(run_dir / SUMMARY_NAME, summary)
+    shutting_down.close()
     if args.plot and result.visited:
         _plot(mission, result, poses, run_dir)
     if args.json:

@@ -71,7 +71,7 @@ from ground_station.recording import (
     RunRecorder,
 )
 from ground_station.run_args import RunArgs
-from ground_station.run_guards import finish_landing_on_interrupt
+from ground_station.run_guards import finish_landing_on_interrupt, ignore_interrupts
 from ground_station.run_outcome import (
     EXIT_ABORTED,
     EXIT_FAILED,
@@ -174,6 +174,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
     stats: dict[str, Any] | None = None
     failure = ""
     interrupted = False
+    shutting_down = contextlib.ExitStack()  # from the clean-up to the written summary
     threads: list[threading.Thread] = []
     periodic: PeriodicSummary | None = None
     wall0 = time.monotonic()
@@ -351,6 +352,9 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
         sitl_dead = any(c.name == "sitl" and c.poll() is not None for c in sup.children)
         failure += land_fleet(flights, threads, failure, world_alive=not sitl_dead)
     finally:
+        shutting_down.enter_context(
+            ignore_interrupts("closing the children and the record, then writing summary.json")
+        )
         if periodic is not None:
             periodic.stop()
         sim_s = clock.now_s() if clock is not None else 0.0
@@ -395,6 +399,7 @@ def run_fleet(args: RunArgs, fleet: Fleet) -> int:
             for doc in decisions[vname]:
                 fh.write(json.dumps(doc) + "\n")
     write_summary(run_dir / SUMMARY_NAME, summary)
+    shutting_down.close()
     if args.plot:
         from ground_station.plot import plot_trajectory
 

@@ -8,6 +8,10 @@
   further Ctrl-C/SIGTERM does not abandon the landing: it prints what is going on, and only
   another one within :data:`ABANDON_WINDOW_S` seconds raises ``KeyboardInterrupt`` (and says
   the vehicle may still be in the air). Signals are handled in the main thread only.
+* :func:`ignore_interrupts`: once the flight is over, closing the children and the record
+  and writing ``summary.json`` are bounded (each child has a grace period) and must not be
+  cut short: a Ctrl-C or SIGTERM then prints what is going on and is ignored (an outside
+  review found one during the clean-up skipping the summary, leaving "running").
 """
 
 from __future__ import annotations
@@ -100,6 +104,26 @@ def finish_landing_on_interrupt(
             f"rhtl run: landing in progress; {signal.Signals(signum).name} again within "
             f"{window_s:.0f} s abandons it"
         )
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def ignore_interrupts(notice: str, say: Callable[[str], None] | None = None) -> Iterator[None]:
+    """Within the block, SIGINT/SIGTERM/SIGHUP print ``notice`` and are ignored (main
+    thread only; elsewhere the block runs unguarded)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    out = say or (lambda line: print(line, file=sys.stderr, flush=True))
+
+    def handler(signum: int, _frame: object) -> None:
+        out(f"rhtl run: {signal.Signals(signum).name} ignored: {notice}")
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:

@@ -48,3 +48,15 @@ def test_one_more_ctrl_c_finishes_the_landing_two_abandon_it() -> None:
         time.sleep(0.5)
     assert abandoned and "abandoned" in said[-1]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_the_clean_up_after_a_flight_is_not_cut_short_by_ctrl_c_or_sigterm() -> None:
+    from ground_station.run_guards import ignore_interrupts
+
+    said: list[str] = []
+    with ignore_interrupts("writing summary.json", say=said.append):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):
+            os.kill(os.getpid(), sig)
+            time.sleep(0.05)  # the handler runs: a notice, no exception, no exit
+    assert len(said) == 3 and all("ignored: writing summary.json" in s for s in said)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
