@@ -301,11 +301,14 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
                 if death is not None:
                     result.status, result.end = "failed", "child_exited"
                     was = f" (the run then: {result.reason})" if result.reason else ""
-                    landed = (
-                        "the autopilot's own offboard-loss failsafe lands the vehicle"
-                        if death.startswith("onboard")
-                        else "the vehicle was landed"
-                    )
+                    if death.startswith("onboard"):
+                        landed = "the autopilot's own offboard-loss failsafe lands the vehicle"
+                    elif death.startswith("sitl"):
+                        landed = "the simulated vehicle went with it"
+                    elif result.t_takeoff_s is None:
+                        landed = "before the take-off"
+                    else:
+                        landed = "the vehicle was landed"
                     result.reason = f"{death}; {landed}{was}"
                     result.failsafes.append(
                         {"t_s": round(stack.clock.now_s(), 4), "kind": "child_exited",
