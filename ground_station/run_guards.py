@@ -78,6 +78,20 @@ class ChildWatch:
             self._thread.join(timeout=2.0)
 
 
+INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def _interrupts_to(handler: Callable[[int, Any], None]) -> Iterator[None]:
+    """Ctrl-C, SIGTERM and SIGHUP go to ``handler`` within the block, then back."""
+    old = {s: signal.signal(s, handler) for s in INTERRUPTS}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 @contextlib.contextmanager
 def finish_landing_on_interrupt(
     say: Callable[[str], None] | None = None,
@@ -105,12 +119,8 @@ def finish_landing_on_interrupt(
             f"{window_s:.0f} s abandons it"
         )
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    try:
+    with _interrupts_to(handler):
         yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
 
 
 @contextlib.contextmanager
@@ -125,9 +135,5 @@ def ignore_interrupts(notice: str, say: Callable[[str], None] | None = None) -> 
     def handler(signum: int, _frame: object) -> None:
         out(f"rhtl run: {signal.Signals(signum).name} ignored: {notice}")
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    try:
+    with _interrupts_to(handler):
         yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)

@@ -31,13 +31,18 @@ appear = { at_step = 4 }
 """
 
 
-def rhtl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+def rhtl(
+    *args: str, timeout_s: float = 60.0, stdin: object = None, limited: bool = False
+) -> subprocess.CompletedProcess[str]:
+    """``rhtl ARGS`` as a process; ``limited``: under :data:`ADDRESS_SPACE_LIMIT`."""
     return subprocess.run(
         [sys.executable, "-m", "rhtl.cli", *args],
         capture_output=True,
         text=True,
         timeout=timeout_s,
         cwd=ROOT,
+        stdin=stdin,
+        preexec_fn=_limited if limited else None,
     )
 
 
@@ -227,15 +232,7 @@ def _limited() -> None:
 
 
 def rhtl_limited(*args: str, stdin: object = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "rhtl.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        cwd=ROOT,
-        stdin=stdin,
-        preexec_fn=_limited,
-    )
+    return rhtl(*args, stdin=stdin, limited=True)
 
 
 @pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")

@@ -38,6 +38,14 @@ def _wait_for(predicate, timeout_s: float, what: str, proc: subprocess.Popen) ->
         time.sleep(0.1)  # polling a condition, not waiting blindly
 
 
+def _fleet_run(run_dir: Path, duration_s: float) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "rhtl.cli", "run", str(FLEET2), "--sitl", "--speed", "2",
+         "--duration-s", str(duration_s), "--record", str(run_dir)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
 def _children(run_dir: Path) -> dict[str, dict]:
     path = run_dir / "processes.json"
     if not path.exists():
@@ -57,11 +65,7 @@ def test_kill_9_of_one_onboard_child_fails_that_vehicle_only(tmp_path):
     victim, other = fleet.vehicles[1], fleet.vehicles[0]
     grid = fleet.shared.grid
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rhtl.cli", "run", str(FLEET2), "--sitl", "--speed", "2",
-         "--duration-s", "40", "--record", str(run_dir)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    proc = _fleet_run(run_dir, duration_s=40)
     session = None
     try:
         _wait_for(
@@ -118,11 +122,7 @@ def test_sigterm_lands_every_vehicle_and_the_summary_says_interrupted(tmp_path):
     fleet = load_fleet(FLEET2)
     grid = fleet.shared.grid
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rhtl.cli", "run", str(FLEET2), "--sitl", "--speed", "2",
-         "--duration-s", "60", "--record", str(run_dir)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    proc = _fleet_run(run_dir, duration_s=60)
     session = None
     latest: dict[str, MocapPose] = {}
     out_of_start = {v.name: threading.Event() for v in fleet.vehicles}
