@@ -72,9 +72,14 @@ def test_clock_and_mocap_rates(sitl, zsession):
     assert np.all(np.diff(t_ticks) > 0)
     assert len(t_ticks) / (t_ticks[-1] - t_ticks[0]) >= 200.0  # ClockTick at >= 200 Hz of sim time
     assert ticks[-1].speed == SPEED
-    t = np.array([p.t_s for p in poses])
-    seq = np.array([p.seq for p in poses])
-    assert np.all(np.diff(seq) == 1)  # none lost on loopback
+    # none lost on loopback once the subscription is established: zenoh may not deliver
+    # what is published while a new subscriber's declaration is still reaching the
+    # publisher (seen once on a loaded machine: seqs 5-10 of the first dozen missing, then
+    # none), so the first 0.25 s of samples are not counted
+    settled = [p for p in poses if p.t_s >= poses[0].t_s + 0.25]
+    t = np.array([p.t_s for p in settled])
+    seq = np.array([p.seq for p in settled])
+    assert np.all(np.diff(seq) == 1)
     assert np.allclose(np.diff(t), 1.0 / 120.0, atol=1e-6)  # 120 Hz capture times
     truth = sitl.truth()
     pos = np.array([p.pos_enu_m for p in poses])
