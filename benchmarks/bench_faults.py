@@ -1,10 +1,12 @@
 """The fault matrix as JSON: for each row of ``tests/faults/fault_matrix.py`` the outcome,
-the failsafes, and the clock time from the fault to the safe action; ``repeat`` runs of
-each, with p50/max of that time.
+the failsafes, the clock time from the fault to the safe action, and safety on the
+vehicle's true position from the SITL (entries into unsafe cells, the smallest distance to
+one); ``repeat`` runs of each, with p50/max of that time and the smallest margin.
 
     python benchmarks/bench_faults.py [--repeat N] [--only NAME ...]
 
-Prints one JSON document on stdout: ``{"rows": [...], "time_to_safe_s": {name: {p50, max}}}``.
+Prints one JSON document on stdout: ``{"rows": [...], "time_to_safe_s": {name: {p50, max}},
+"min_distance_to_avoid_m": {name: m}, "violations": n}``.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     names = a.only or [r.name for r in ROWS]
-    rows, times = [], {}
+    rows, times, margins = [], {}, {}
     t0 = time.monotonic()
     for name in names:
         row = BY_NAME[name]
@@ -45,12 +47,20 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(res)
             if res["time_to_safe_s"] is not None:
                 ts.append(res["time_to_safe_s"])
+        ds = [r["min_distance_to_avoid_m"] for r in rows if r["scenario"] == name]
+        margins[name] = None if None in ds or not ds else min(ds)
         times[name] = (
             {"p50": round(statistics.median(ts), 3), "max": round(max(ts), 3), "n": len(ts)}
             if ts
             else None
         )
-    doc = {"rows": rows, "time_to_safe_s": times, "wall_s": round(time.monotonic() - t0, 1)}
+    doc = {
+        "rows": rows,
+        "time_to_safe_s": times,
+        "min_distance_to_avoid_m": margins,
+        "violations": sum(r["violations"] for r in rows),
+        "wall_s": round(time.monotonic() - t0, 1),
+    }
     print(json.dumps(doc, indent=1))
     return 0 if all(r["as_expected"] for r in rows) else 1
 

@@ -382,6 +382,7 @@ def fly(args: RunArgs, mission: Mission, controller: Any) -> int:
     # tracker can keep the motion-capture track out of a cell the vehicle was in)
     truth = (stats or {}).get("truth_violations")
     summary["violations_truth"] = truth
+    summary["min_distance_to_avoid_truth_m"] = (stats or {}).get("truth_min_distance_to_avoid_m")
     judged = summary["violations"] or [{**v, "source": "sitl truth"} for v in truth or ()]
     outcome = judge_outcome(result.status, result.reason, judged, summary["failsafes"], result.end)
     summary.update(outcome.to_json_dict())

@@ -121,14 +121,6 @@ def avoid_timeline_from_mission(
     return AvoidTimeline(tuple(times), tuple(cells))
 
 
-def distance_to_cell_m(grid: Grid, cell: Cell, east_m: float, north_m: float) -> float:
-    """Horizontal distance from a point to a cell's rectangle (0 inside)."""
-    x0, y0, x1, y1 = grid.bounds_enu_m(cell)
-    dx = max(x0 - east_m, 0.0, east_m - x1)
-    dy = max(y0 - north_m, 0.0, north_m - y1)
-    return math.hypot(dx, dy)
-
-
 def track_safety(
     grid: Grid, track: Iterable[MocapPose], timeline: AvoidTimeline
 ) -> tuple[list[dict[str, Any]], float | None]:
@@ -151,7 +143,7 @@ def track_safety(
         d = (
             0.0
             if inside is not None
-            else min(distance_to_cell_m(grid, c, east, north) for c in active)
+            else min(grid.distance_to_cell_m(c, east, north) for c in active)
         )
         min_d = d if min_d is None else min(min_d, d)
     return violations, min_d

@@ -44,6 +44,11 @@ class Grid:
         y0 = self.origin_enu_m[1] + cell[1] * self.cell_m
         return (x0, y0, x0 + self.cell_m, y0 + self.cell_m)
 
+    def distance_to_cell_m(self, cell: Cell, east_m: float, north_m: float) -> float:
+        """Horizontal distance in metres from a point to a cell's rectangle (0 inside)."""
+        x0, y0, x1, y1 = self.bounds_enu_m(cell)
+        return math.hypot(max(x0 - east_m, 0.0, east_m - x1), max(y0 - north_m, 0.0, north_m - y1))
+
     def extent_enu_m(self) -> tuple[float, float, float, float]:
         """(east_min, north_min, east_max, north_max) of the whole grid in metres."""
         return (

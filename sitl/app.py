@@ -463,6 +463,9 @@ class Simulation:
                 if self.pacer is None
                 else round(self.pacer.forgiven_wall_s, 4),
                 "truth_violations": self.floor.avoid_entries_of(0) if self._owns_floor else None,
+                "truth_min_distance_to_avoid_m": self.floor.min_avoid_distance_of(0)
+                if self._owns_floor
+                else None,
                 "lockstep": None
                 if self.barrier is None
                 else {

@@ -29,6 +29,7 @@ Definitions (stated here because the rest of the stack relies on them):
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 
 from rhtl.grid import Cell
@@ -71,6 +72,9 @@ class Floor:
         # hide an entry from the track the runner judges)
         self.avoid_entries: list[tuple[int, Cell, float]] = []
         self._inside: dict[int, Cell | None] = {}
+        # and each vehicle's smallest true horizontal distance to a cell showing one (0
+        # inside), the margin the fault matrix reports
+        self.min_avoid_distance_m: dict[int, float] = {}
         self._refresh_appearances(t_s=0.0, visited_before=set())
         self._labels = self._compute_labels()
 
@@ -121,13 +125,28 @@ class Floor:
         new = self._compute_labels()
         changed = new != self._labels
         self._labels = new
+        grid = self.mission.grid
+        avoid_cells = [c for c, lab in self._labels.items() if lab in self._avoid]
         for k, pos_enu_m in enumerate(positions_enu_m):
-            c = self.mission.grid.cell_at_enu_m(float(pos_enu_m[0]), float(pos_enu_m[1]))
+            east, north = float(pos_enu_m[0]), float(pos_enu_m[1])
+            c = grid.cell_at_enu_m(east, north)
             inside = c if c is not None and self._labels.get(c) in self._avoid else None
             if inside is not None and inside != self._inside.get(k):
                 self.avoid_entries.append((k, inside, t_s))
             self._inside[k] = inside
+            if avoid_cells:
+                d = (
+                    0.0
+                    if inside is not None
+                    else min(grid.distance_to_cell_m(a, east, north) for a in avoid_cells)
+                )
+                self.min_avoid_distance_m[k] = min(self.min_avoid_distance_m.get(k, math.inf), d)
         return changed
+
+    def min_avoid_distance_of(self, k: int) -> float | None:
+        """Vehicle ``k``'s smallest true distance to an avoidance cell (None: none shown)."""
+        d = self.min_avoid_distance_m.get(k)
+        return None if d is None else round(d, 4)
 
     def avoid_entries_of(self, k: int) -> list[dict[str, object]]:
         """Vehicle ``k``'s entries into avoidance cells, as ``summary.json`` lists them."""

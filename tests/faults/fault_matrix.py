@@ -317,6 +317,9 @@ def run_row(row: Row) -> dict[str, Any]:
         state_at_end = r.fi.state.value
         fs = list(r.fi.stats.failsafes)
         excursion = r.fi.stats.max_excursion_m
+        # safety on the vehicle's true position, from the SITL (not from the motion capture
+        # the fault may be corrupting): entries into unsafe cells and the smallest margin
+        truth = r.handle.control({"op": "stats"}, session=r.session)
     landed_or_down = state_at_end
     if aborted is None:
         outcome = "flying"
@@ -338,6 +341,8 @@ def run_row(row: Row) -> dict[str, Any]:
         "safe_action": row.safe_kind,
         "time_to_safe_s": t_safe,
         "max_excursion_m": round(excursion, 4),
+        "violations": len(truth.get("truth_violations") or []),
+        "min_distance_to_avoid_m": truth.get("truth_min_distance_to_avoid_m"),
         "notes": r.notes,
     }
 
@@ -352,3 +357,6 @@ def check_row(row: Row, res: dict[str, Any]) -> None:
     assert not unexpected, json.dumps(res)
     if row.reason_has is not None:
         assert row.reason_has in (res["reason"] or ""), json.dumps(res)
+    # whatever the fault, the vehicle's true position never entered an unsafe cell
+    assert res["violations"] == 0, json.dumps(res)
+    assert res["min_distance_to_avoid_m"] is not None and res["min_distance_to_avoid_m"] > 0

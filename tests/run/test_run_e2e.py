@@ -96,6 +96,7 @@ def test_paper_mission_end_to_end(paper_run) -> None:
     # the local mission: never in an avoidance cell, assist before extinguish
     assert summary["violations"] == []
     assert summary["violations_truth"] == []  # the SITL's true position agrees
+    assert summary["min_distance_to_avoid_truth_m"] > 0
     assert summary["min_distance_to_avoid_m"] is not None and summary["min_distance_to_avoid_m"] > 0
     served = [s["request"] for s in summary["served"]]
     assert "assist" in served and "extinguish" in served, served

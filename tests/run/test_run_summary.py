@@ -16,7 +16,6 @@ from ground_station.run_summary import (
     avoid_timeline_from_mission,
     build_summary,
     deferred_summary,
-    distance_to_cell_m,
     percentiles_ms,
     track_safety,
 )
@@ -65,9 +64,9 @@ def mission():
 
 def test_distance_to_cell(mission) -> None:
     g = mission.grid
-    assert distance_to_cell_m(g, (2, 2), 2.5, 2.5) == 0.0
-    assert distance_to_cell_m(g, (2, 2), 1.5, 2.5) == pytest.approx(0.5)
-    assert distance_to_cell_m(g, (2, 2), 1.0, 1.0) == pytest.approx(math.sqrt(2))
+    assert g.distance_to_cell_m((2, 2), 2.5, 2.5) == 0.0
+    assert g.distance_to_cell_m((2, 2), 1.5, 2.5) == pytest.approx(0.5)
+    assert g.distance_to_cell_m((2, 2), 1.0, 1.0) == pytest.approx(math.sqrt(2))
 
 
 def test_track_entering_an_avoid_cell_is_a_violation(mission) -> None:

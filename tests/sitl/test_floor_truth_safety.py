@@ -66,3 +66,13 @@ def test_a_run_whose_track_is_clean_but_truth_is_not_is_violated() -> None:
     track = [{"cell": [9, 6], "t_s": 30.0}]
     assert judged_violations(track, truth) == track
     assert judged_violations([], None) == [] and judge_outcome("ok", "", [], []).status == "ok"
+
+
+def test_the_floor_keeps_the_smallest_true_margin_to_an_unsafe_cell() -> None:
+    floor = Floor(PAPER)
+    g = PAPER.grid
+    x, y = g.center_enu_m((3, 6))  # (3, 7) is unsafe: 0.3 m north of the centre
+    for k, dy in enumerate((0.0, 0.1, 0.25, 0.1)):
+        floor.update(0.02 * k, (x, y + dy, 1.2))
+    assert floor.min_avoid_distance_of(0) == 0.05  # by hand: 0.3 - 0.25
+    assert floor.avoid_entries_of(0) == []
