@@ -316,9 +316,16 @@ class MissionRunner:
             # lockstep: the mission time the loop had reached, not when this thread looked
             flown = self.lockstep is not None and res.t_takeoff_s is not None
             res.t_end_s = self._mission_t if flown else self.clock.now_s()
-            if self.lockstep is not None:
-                self.lockstep.finish()  # the world runs on without this loop from here
-            self._land()
+            # lockstep: the world is still held for this loop (at the frame after the last
+            # arrival or observation) while the land command goes out, and moves on once the
+            # onboard process has taken it (no longer awaiting a command); releasing it first
+            # let the landing start a wall-time-dependent tick later (CI: 3140 vs 3141
+            # setpoints in two otherwise equal runs)
+            try:
+                self._land()
+            finally:
+                if self.lockstep is not None:
+                    self.lockstep.finish()  # the world runs on without this loop from here
         return res
 
     def _land(self) -> None:
