@@ -87,6 +87,7 @@ class LockstepResponder:
         self.marker_s: Callable[[], float | None] = lambda: None
         self.acks_sent = 0
         self.marker_waits_timed_out = 0
+        self._closed = False
         self._pub = session.declare_publisher(
             keys.lockstep_ack(vehicle),
             congestion_control=zenoh.CongestionControl.BLOCK,
@@ -247,8 +248,8 @@ class LockstepResponder:
         if due is not None and due <= tick:
             return  # the setpoint due at this tick is not on the wire yet
         ack = LockstepAck(done_t_s=tick, next_due_s=tick, awaiting_seq=self._awaiting())
-        if ack == self._last and not resend:
-            return
+        if (ack == self._last and not resend) or self._closed:
+            return  # closed: a step arriving during close must not answer (undeclared key)
         self._last = ack
         put_with_source(self._pub, ack.to_bytes(), self.acks_sent)
         self.acks_sent += 1
@@ -256,6 +257,7 @@ class LockstepResponder:
     def close(self) -> None:
         """Leave: a last answer says nothing more is due, so the world no longer waits."""
         with self._lock:
+            self._closed = True
             if self._fi is not None:
                 self._fi.on_schedule = None
             if self._tick_s is not None:

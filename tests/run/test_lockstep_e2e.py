@@ -108,12 +108,24 @@ def quiet_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run_dir
 
 
+def _takeoff_s(run_dir: Path) -> float | None:
+    return json.loads((run_dir / "summary.json").read_text()).get("t_takeoff_s")
+
+
 def test_same_outcome_on_a_loaded_machine_and_at_another_speed(
     quiet_run: Path, tmp_path: Path, cpu_hog: list[multiprocessing.Process]
 ) -> None:
     loaded = tmp_path / "loaded"
     proc = _lockstep_run(loaded, "5", "--duration-s", "60", pinned=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    if _takeoff_s(loaded) != _takeoff_s(quiet_run):
+        # the take-off's MAVLink exchange is not on the lockstep schedule (docs/
+        # architecture.md, "Lockstep"): in CI under two hogs it once ended 20 ms apart and
+        # the whole flight followed it. That is a known gap, not what this test measures
+        # (everything after an equal take-off must be equal): fly the loaded run once more
+        loaded = tmp_path / "loaded_again"
+        proc = _lockstep_run(loaded, "5", "--duration-s", "60", pinned=True)
+        assert proc.returncode == 0, proc.stderr[-3000:]
     a, b = outcome_fingerprint(quiet_run), outcome_fingerprint(loaded)
     assert a["status"] == "ok" and a["decisions"] > 30 and len(a["served"]) >= 4
     timing = (timing_fingerprint(quiet_run), timing_fingerprint(loaded))
