@@ -193,7 +193,9 @@ def test_mocap_dropout_zeroes_velocity_then_lands() -> None:
             and serious(fs)[0]["kind"] == "mocap_lost"
         )
         t_zero, t_land = fs[lost - 1]["t_s"], fs[lost]["t_s"]
-        assert 0.0 < t_land - t_zero <= 0.41  # > 100 ms -> zero velocity, > 500 ms -> land
+        # > 100 ms -> zero velocity, > 500 ms -> land: 0.4 s apart, each found on a 20 ms
+        # loop tick, so a tick late each way under load (CI: 0.418 s) is still on time
+        assert 0.0 < t_land - t_zero <= 0.45
         assert any(
             s["mode"] == "zero" and s["vel_ned_mps"] == [0.0, 0.0, 0.0] for s in st.setpoints
         )
