@@ -195,8 +195,8 @@ class VisionProcess:
             return
         if not self._pose_publisher.admit(sample):  # a second pose publisher: refused
             return
-        if self.poses.add(pose):
-            with self._cond:
+        with self._cond:  # taken and counted at once: a reader never sees one without the other
+            if self.poses.add(pose):
                 self.stats.poses_in += 1
                 self._pose_seq_in = max(self._pose_seq_in, pose.seq)
                 self._cond.notify_all()

@@ -174,7 +174,9 @@ def test_frames_without_pose_and_bad_messages(rig: Rig) -> None:
         rig.pose_pub.put(b"nope")
         rig.pose_pub.put(MocapPose(5.9, (1.0, 1.0, 1.0), (1, 0, 0, 0)).to_bytes())
         rig.pose_pub.put(MocapPose(6.0, (1.0, 1.0, 1.0), (1, 0, 0, 0)).to_bytes())
-        assert proc.wait_for(lambda st: st.poses_in == poses + 2 and st.poses_bad == 1, TIMEOUT_S)
+        # >=: the count of the 5.6 s pose may land after `poses` was read (its observation
+        # can go out first); failed twice in CI with ==
+        assert proc.wait_for(lambda st: st.poses_in >= poses + 2 and st.poses_bad == 1, TIMEOUT_S)
         rig.frame_pub.put(CameraFrame(6.0, 4, renderer.intrinsics, img).to_bytes())
         o = wait_for_seq(rig, 4)
         assert o.vehicle_cell == (1, 1) and len(o.cells) == 16  # window clipped at the grid edge
